@@ -1,0 +1,64 @@
+"""The contract between an exported IKD model (automata.learn) and the policy that runs it.
+
+An IKD model is one ONNX graph that takes raw SI units and returns raw SI units: input
+normalisation and output scaling are inside the graph. Its ``metadata_props`` state what it
+expects, and the policy refuses a model whose metadata does not match the configuration.
+"""
+
+from __future__ import annotations
+
+from typing import Final, Literal
+
+SCHEMA_VERSION: Final = "1"
+
+ModelKind = Literal["learned", "ablation"]
+
+# Input/output tensor names. Shapes: imu [B, IMU_WINDOW, 6] float32, oldest sample first;
+# desired [B, 2] float32 = (v m/s, c 1/m); command [B, 2] float32 = (v m/s, c 1/m).
+INPUT_IMU: Final = "imu"
+INPUT_DESIRED: Final = "desired"
+OUTPUT_COMMAND: Final = "command"
+
+IMU_WINDOW: Final = 100  # samples: 0.5 s at 200 Hz, as in the paper
+IMU_RATE_HZ: Final = 200
+IMU_CHANNELS: Final = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
+IMU_UNITS: Final = ("m/s^2", "m/s^2", "m/s^2", "rad/s", "rad/s", "rad/s")
+COMMAND_UNITS: Final = ("m/s", "1/m")
+
+# metadata_props keys (all values are strings, as ONNX requires).
+META_SCHEMA: Final = "automata.schema"
+META_KIND: Final = "automata.kind"
+META_IMU_WINDOW: Final = "automata.imu_window"
+META_IMU_RATE_HZ: Final = "automata.imu_rate_hz"
+META_IMU_CHANNELS: Final = "automata.imu_channels"  # comma-separated IMU_CHANNELS
+META_IMU_UNITS: Final = "automata.imu_units"  # comma-separated IMU_UNITS
+META_INPUTS: Final = "automata.inputs"  # comma-separated input names
+META_OUTPUTS: Final = "automata.outputs"
+META_COMMAND_UNITS: Final = "automata.command_units"
+META_SCALING: Final = "automata.scaling"  # "raw-si": normalisation is inside the graph
+META_DATA_HASH: Final = "automata.data_hash"
+META_CREATED: Final = "automata.created"
+META_PACKAGE_VERSION: Final = "automata.package_version"
+
+
+def expected_metadata(
+    kind: ModelKind, imu_window: int = IMU_WINDOW, imu_rate_hz: int = IMU_RATE_HZ
+) -> dict[str, str]:
+    """The metadata entries a model of this kind must carry (provenance keys excluded)."""
+    inputs = (INPUT_IMU, INPUT_DESIRED) if kind == "learned" else (INPUT_DESIRED,)
+    meta = {
+        META_SCHEMA: SCHEMA_VERSION,
+        META_KIND: kind,
+        META_INPUTS: ",".join(inputs),
+        META_OUTPUTS: OUTPUT_COMMAND,
+        META_COMMAND_UNITS: ",".join(COMMAND_UNITS),
+        META_SCALING: "raw-si",
+    }
+    if kind == "learned":
+        meta |= {
+            META_IMU_WINDOW: str(imu_window),
+            META_IMU_RATE_HZ: str(imu_rate_hz),
+            META_IMU_CHANNELS: ",".join(IMU_CHANNELS),
+            META_IMU_UNITS: ",".join(IMU_UNITS),
+        }
+    return meta
