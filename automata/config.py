@@ -1,38 +1,101 @@
 """The car's configuration: YAML into frozen dataclasses.
 
 Every field has a default, so a config file states only what differs. Unknown keys, wrong
-types and out-of-range values are errors that name the key path (``controller.rate_hz``) and
-what is allowed. Relative paths resolve against the directory of the config file.
+types, out-of-range values, bad choices and missing files are errors that name the key path
+(``controller.rate_hz``) and what is allowed; every problem in a file is reported at once.
+Relative paths resolve against the directory of the config file.
+
+Overrides (the bench passes its pty paths this way) name a key by its dotted path::
+
+    load("bench.yaml", overrides={"imu.port": "/dev/pts/5", "vesc.baud": "230400"})
+    automata check-config bench.yaml --set imu.port=/dev/pts/5
+
+A string override for a non-string key is read as a YAML value (``"230400"`` -> 230400,
+``"false"`` -> False, ``"null"`` -> None, ``"[a, b]"`` -> a list); relative paths in overrides
+resolve against the current directory, where the command was typed.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import difflib
+import re
 import types
 import typing
+from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
 
+from automata.control.model_interface import IMU_RATE_HZ
+
+SHIPPED_DIR = Path(__file__).resolve().parent / "configs"
+"""Where the shipped configs live (``ut_automata.yaml``, ``bench.yaml``)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """One thing wrong with a config: the dotted key path ("" = the whole file) and why."""
+
+    key: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.key}: {self.message}" if self.key else self.message
+
 
 class ConfigError(ValueError):
-    """A config file that cannot be used; the message names the key path and the rule."""
+    """A config that cannot be used; each problem names its key path and the rule."""
+
+    def __init__(self, problems: Sequence[Problem], source: Path | None = None) -> None:
+        self.problems = tuple(problems)
+        self.source = source
+        where = f"{source}: " if source is not None else ""
+        if len(self.problems) == 1:
+            text = f"{where}{self.problems[0]}"
+        else:
+            lines = "\n".join(f"  {p}" for p in self.problems)
+            text = f"{where}{len(self.problems)} problems:\n{lines}"
+        super().__init__(text)
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The key paths of the problems, in the order found."""
+        return tuple(p.key for p in self.problems)
 
 
-def _limits(lo: float | None = None, hi: float | None = None) -> dict[str, float | None]:
-    return {"min": lo, "max": hi}
+def _num(default: float | None, lo: float | None = None, hi: float | None = None) -> Any:
+    return field(default=default, metadata={"min": lo, "max": hi})
 
 
-def _num(default: float, lo: float | None = None, hi: float | None = None) -> Any:
-    return field(default=default, metadata=_limits(lo, hi))
+def _choice(default: float, choices: Iterable[float]) -> Any:
+    return field(default=default, metadata={"choices": tuple(choices)})
+
+
+def _text(default: str) -> Any:
+    return field(default=default, metadata={"nonempty": True})
+
+
+# A path that must name an existing file (checked at load, so check-config catches it).
+_MUST_EXIST: Mapping[str, object] = {"must_exist": True}
+
+
+# The VN-100's baud rate register accepts only these (PROTOCOLS.md: register 5).
+VN100_BAUDS = (9600, 19200, 38400, 57600, 115200, 128000, 230400, 460800, 921600)
+# ASCII output rates the VN-100 accepts (register 7); binary output is 800 Hz / divisor.
+VN100_ASCII_RATES = (1, 2, 4, 5, 10, 20, 25, 40, 50, 100, 200)
+VN100_BINARY_BASE_HZ = 800
 
 
 @dataclass(frozen=True, slots=True)
 class ImuConfig:
-    port: str = "/dev/vn100"
-    baud: int = _num(115200, 9600, 921600)
+    """The VN-100 on a serial port."""
+
+    port: str = _text("/dev/vn100")
+    baud: int = _choice(115200, VN100_BAUDS)
     rate_hz: int = _num(200, 1, 400)
     # binary: the driver configures binary output 1 (TimeStartup+AngularRate+Accel);
     # ascii: read VNYMR as the sensor streams it, for units that cannot be configured.
@@ -42,7 +105,9 @@ class ImuConfig:
 
 @dataclass(frozen=True, slots=True)
 class VescConfig:
-    port: str = "/dev/vesc"
+    """The VESC motor controller on a serial port (USB-CDC)."""
+
+    port: str = _text("/dev/vesc")
     baud: int = _num(115200, 9600, 2000000)
     # >= 20 Hz while running: the setters also feed the firmware's 1000 ms watchdog.
     command_rate_hz: float = _num(50.0, 20.0, 1000.0)
@@ -53,8 +118,10 @@ class VescConfig:
 
 @dataclass(frozen=True, slots=True)
 class LidarConfig:
+    """The Hokuyo UST-10LX (SCIP 2.0)."""
+
     transport: Literal["tcp", "udp"] = "tcp"
-    host: str = "192.168.0.10"
+    host: str = _text("192.168.0.10")
     port: int = _num(10940, 1, 65535)
     first_step: int = _num(0, 0, 1080)
     last_step: int = _num(1080, 0, 1080)
@@ -66,8 +133,10 @@ class LidarConfig:
 
 @dataclass(frozen=True, slots=True)
 class LocalizationConfig:
+    """Where LOC2 pose datagrams arrive."""
+
     # The localizer runs on the same computer: listen on loopback only by default.
-    bind_host: str = "127.0.0.1"
+    bind_host: str = _text("127.0.0.1")
     port: int = _num(5005, 1, 65535)
     allow_sources: tuple[str, ...] = ()  # empty: any source address
     required: bool = True
@@ -75,8 +144,10 @@ class LocalizationConfig:
 
 @dataclass(frozen=True, slots=True)
 class JoystickConfig:
+    """The operator's gamepad on the Linux joystick API."""
+
     # Defaults: a Logitech F710 in XInput mode on the Linux joystick API.
-    device: str = "/dev/input/js0"
+    device: str = _text("/dev/input/js0")
     throttle_axis: int = _num(1, 0, 31)  # left stick vertical; up is negative on the wire
     steering_axis: int = _num(3, 0, 31)  # right stick horizontal; right is positive
     invert_throttle: bool = True
@@ -95,13 +166,15 @@ class CarConfig:
     length: float = _num(0.535, 0.05, 3.0)
     width: float = _num(0.281, 0.05, 2.0)
     rear_overhang: float = _num(0.1055, 0.0, 1.0)  # rear axle to the rear bumper
-    speed_to_erpm_gain: float = _num(5356.0)
-    speed_to_erpm_offset: float = _num(180.0)
-    steering_angle_to_servo_gain: float = _num(-0.9015)
+    # ERPM = gain * v + offset. The gain's sign is the motor's direction (must not be 0).
+    speed_to_erpm_gain: float = _num(5356.0, -100000.0, 100000.0)
+    speed_to_erpm_offset: float = _num(180.0, -10000.0, 10000.0)
+    # servo = gain * steering angle (rad) + offset; must not be 0.
+    steering_angle_to_servo_gain: float = _num(-0.9015, -10.0, 10.0)
     steering_angle_to_servo_offset: float = _num(0.5, 0.0, 1.0)
     servo_min: float = _num(0.05, 0.0, 1.0)
     servo_max: float = _num(0.95, 0.0, 1.0)
-    erpm_limit: float = _num(53740.0, 0.0, 200000.0)
+    erpm_limit: float = _num(53740.0, 1.0, 200000.0)
     max_speed: float = _num(3.0, 0.0, 15.0)
     max_accel: float = _num(6.0, 0.1, 50.0)
     max_decel: float = _num(6.0, 0.1, 50.0)
@@ -110,8 +183,11 @@ class CarConfig:
 
 @dataclass(frozen=True, slots=True)
 class ControllerConfig:
+    """The autonomous control step (`automata run`)."""
+
     mode: Literal["baseline", "ablation", "learned"] = "baseline"
-    model: Path | None = None  # ONNX file; required for ablation and learned
+    # The ONNX file; required for ablation and learned.
+    model: Path | None = field(default=None, metadata=_MUST_EXIST)
     rate_hz: float = _num(40.0, 1.0, 200.0)
     target_speed: float = _num(2.0, 0.0, 15.0)
     carrot_distance: float = _num(1.0, 0.1, 10.0)
@@ -121,13 +197,33 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class CollectConfig:
+    """Data collection (`automata collect`): who drives, and the random driver's ranges."""
+
+    # joystick: the operator drives (the paper); random: the supervisor-guarded random
+    # driver picks (v, c) itself, still only while the deadman is held.
+    drive: Literal["joystick", "random"] = "joystick"
+    speed_min: float = _num(0.0, 0.0, 15.0)  # m/s; the paper drove v in [0, 3]
+    speed_max: float = _num(3.0, 0.0, 15.0)
+    curvature_max: float = _num(1.35, 0.0, 10.0)  # 1/m; c in [-max, max], the paper's 1.35
+    hold_min: float = _num(0.5, 0.05, 60.0)  # s a random (v, c) is held, drawn uniformly
+    hold_max: float = _num(2.0, 0.05, 60.0)
+    seed: int | None = _num(None, 0, 2**63 - 1)  # None: a fresh seed, logged at start
+
+
+@dataclass(frozen=True, slots=True)
 class RouteConfig:
-    file: Path | None = None  # route YAML (nodes + lap); None: no autonomous driving
+    """The route to follow in `automata run`."""
+
+    # The route YAML (nodes + lap); None: no route, so no autonomous driving.
+    file: Path | None = field(default=None, metadata=_MUST_EXIST)
     search_window: float = _num(3.0, 0.1, 100.0)  # m ahead of the last progress for rho(x)
 
 
 @dataclass(frozen=True, slots=True)
 class SupervisorConfig:
+    """The safety supervisor: the maximum age of each input, and the deadman."""
+
     imu_max_age: float = _num(0.020, 0.001, 10.0)  # s
     localization_max_age: float = _num(0.250, 0.001, 10.0)
     lidar_max_age: float = _num(0.150, 0.001, 10.0)
@@ -138,6 +234,8 @@ class SupervisorConfig:
 
 @dataclass(frozen=True, slots=True)
 class RecordConfig:
+    """The MCAP recorder."""
+
     enabled: bool = True
     directory: Path = Path("/var/lib/automata/recordings")
     rotate_megabytes: float = _num(512.0, 1.0, 1e6)
@@ -145,7 +243,18 @@ class RecordConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class StatusConfig:
+    """The status line and the control-loop measurements it shows."""
+
+    interval: float = _num(1.0, 0.1, 3600.0)  # s between status lines
+    # Control steps over which step latency p50/p99 are computed (400 = 10 s at 40 Hz).
+    latency_window: int = _num(400, 10, 1_000_000)
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
+    """The whole configuration; ``source`` is the file it came from (not a key)."""
+
     imu: ImuConfig = ImuConfig()
     vesc: VescConfig = VescConfig()
     lidar: LidarConfig = LidarConfig()
@@ -153,31 +262,50 @@ class Config:
     joystick: JoystickConfig = JoystickConfig()
     car: CarConfig = CarConfig()
     controller: ControllerConfig = ControllerConfig()
+    collect: CollectConfig = CollectConfig()
     route: RouteConfig = RouteConfig()
     supervisor: SupervisorConfig = SupervisorConfig()
     record: RecordConfig = RecordConfig()
+    status: StatusConfig = StatusConfig()
     source: Path | None = field(default=None, metadata={"internal": True})
 
 
-def load(path: str | Path) -> Config:
-    """Read, validate and resolve a config file."""
-    path = Path(path)
+def shipped(name: str) -> Path:
+    """The path of a shipped config by name: ``shipped("bench")`` -> .../configs/bench.yaml."""
+    return SHIPPED_DIR / (name if name.endswith(".yaml") else f"{name}.yaml")
+
+
+def load(path: str | Path, overrides: Mapping[str, object] | None = None) -> Config:
+    """Read, validate and resolve a config file, then apply ``overrides`` (dotted keys)."""
+    path = Path(path).expanduser()
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as e:
-        raise ConfigError(f"{path}: cannot read: {e.strerror}") from e
+        raise ConfigError([Problem("", f"cannot read: {e.strerror}")], path) from e
     try:
-        raw = yaml.safe_load(text)
+        raw = yaml.load(text, Loader=_StrictLoader)
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML: {e}") from e
-    cfg = from_dict({} if raw is None else raw, base_dir=path.resolve().parent)
-    return dataclasses.replace(cfg, source=path.resolve())
+        raise ConfigError([Problem("", f"not valid YAML: {e}")], path) from e
+    source = path.resolve()
+    try:
+        cfg = from_dict({} if raw is None else raw, source.parent, overrides)
+    except ConfigError as e:
+        raise ConfigError(e.problems, path) from None
+    return dataclasses.replace(cfg, source=source)
 
 
-def from_dict(raw: object, base_dir: Path | None = None) -> Config:
+def from_dict(
+    raw: object, base_dir: Path | None = None, overrides: Mapping[str, object] | None = None
+) -> Config:
     """Build a Config from plain data (as YAML gives it); paths resolve against ``base_dir``."""
-    cfg: Config = _build(Config, raw, "", base_dir or Path.cwd())
-    _check_cross_fields(cfg)
+    ctx = _Context(base_dir or Path.cwd())
+    if overrides:
+        raw = _merge_overrides(raw, overrides, ctx)
+    cfg: Config = _build(Config, raw, "", ctx)
+    if not ctx.problems:
+        _check_cross_fields(cfg, ctx)
+    if ctx.problems:
+        raise ConfigError(ctx.problems)
     return cfg
 
 
@@ -199,78 +327,384 @@ def to_dict(cfg: object) -> dict[str, Any]:
     return out
 
 
-def _check_cross_fields(cfg: Config) -> None:
-    if cfg.controller.mode != "baseline" and cfg.controller.model is None:
-        raise ConfigError(
-            f"controller.model: required when controller.mode is {cfg.controller.mode!r}"
+def to_yaml(cfg: Config) -> str:
+    """The resolved config as YAML, in schema order."""
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False, default_flow_style=False)
+
+
+# --- overrides from the command line ----------------------------------------------------
+
+_KEY_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def parse_override(text: str) -> tuple[str, str]:
+    """``"imu.port=/dev/pts/5"`` -> ``("imu.port", "/dev/pts/5")``; an argparse ``type``."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not _KEY_RE.fullmatch(key):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected KEY=VALUE with a dotted key, e.g. imu.port=/dev/pts/5"
         )
-    if cfg.car.servo_min >= cfg.car.servo_max:
-        raise ConfigError("car.servo_min: must be below car.servo_max")
-    if cfg.lidar.first_step > cfg.lidar.last_step:
-        raise ConfigError("lidar.first_step: must not exceed lidar.last_step")
+    return key, value
 
 
-def _build(cls: type, raw: object, prefix: str, base_dir: Path) -> Any:
-    where = prefix or "the top level"
+def add_override_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--set KEY=VALUE`` (repeatable) to a command; read it with `overrides_from`."""
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        action="append",
+        type=parse_override,
+        default=[],
+        help="override a config key, e.g. --set imu.port=/dev/pts/5 (repeatable)",
+    )
+
+
+def overrides_from(pairs: Iterable[tuple[str, str]]) -> dict[str, object]:
+    """The overrides mapping from parsed ``--set`` pairs; a later pair wins."""
+    return dict(pairs)
+
+
+# --- the loader ---------------------------------------------------------------------------
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate keys (PyYAML silently keeps the last one)."""
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    # Only the mapping's own keys: a key that overrides one merged in with `<<` is fine.
+    seen: set[object] = set()
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":
+            continue
+        key = loader.construct_object(key_node)
+        if isinstance(key, Hashable):
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
+            seen.add(key)
+    loader.flatten_mapping(node)
+    return loader.construct_mapping(node)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+@dataclass(slots=True)
+class _Context:
+    base_dir: Path
+    problems: list[Problem] = field(default_factory=list)
+
+    def report(self, key: str, message: str) -> None:
+        self.problems.append(Problem(key, message))
+
+
+class _OverrideSection(dict[str, Any]):
+    """A section that exists only because an override named a key inside it."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Override:
+    """A value set by an override rather than the file (converted with the cwd as base)."""
+
+    value: object
+
+
+class _Invalid(Exception):
+    """A leaf value that cannot be used (caught by `_build`, which records the key)."""
+
+
+def _join(prefix: str, name: object) -> str:
+    return f"{prefix}.{name}" if prefix else str(name)
+
+
+def _suggestion(word: str, allowed: Iterable[str]) -> str:
+    close = difflib.get_close_matches(word, list(allowed), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _describe(value: object) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"{str(value).lower()} (a boolean)"
+    if isinstance(value, int | float):
+        return f"{value!r} (a number)"
+    if isinstance(value, str):
+        return f"{value!r} (a string)"
+    if isinstance(value, list | tuple):
+        return "a list"
+    if isinstance(value, dict):
+        return "a mapping"
+    return type(value).__name__
+
+
+def _fields(cls: type) -> dict[str, dataclasses.Field[Any]]:
+    return {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+
+
+def _merge_overrides(raw: object, overrides: Mapping[str, object], ctx: _Context) -> object:
+    merged = _copy_tree(raw)
+    for key, value in overrides.items():
+        if not isinstance(key, str) or not _KEY_RE.fullmatch(key):
+            ctx.report(str(key), "not a dotted key path (override keys look like imu.port)")
+            continue
+        node = merged
+        *parents, leaf = key.split(".")
+        for part in parents:
+            if not isinstance(node, dict):
+                break
+            child = node.get(part)
+            if child is None:
+                child = node[part] = _OverrideSection()
+            node = child
+        if isinstance(node, dict):
+            node[leaf] = _Override(value)
+        # Otherwise the file itself has a non-mapping where a section belongs: that is
+        # reported by _build, and this override has nothing to land in.
+    return merged
+
+
+def _copy_tree(raw: object) -> object:
+    if isinstance(raw, dict):
+        return {k: _copy_tree(v) for k, v in raw.items()}
+    return raw
+
+
+def _build(cls: type, raw: object, prefix: str, ctx: _Context) -> Any:
+    fields = _fields(cls)
+    allowed = ", ".join(fields)
+    if raw is None:
+        raw = {}  # a section with every line commented out: all defaults
     if not isinstance(raw, dict):
-        raise ConfigError(f"{where}: expected a mapping, got {type(raw).__name__}")
+        where = "must be" if prefix else "the top level must be"
+        ctx.report(prefix, f"{where} a mapping of keys ({allowed}), got {_describe(raw)}")
+        return cls()
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
-    unknown = sorted(set(map(str, raw)) - set(fields))
-    if unknown:
-        raise ConfigError(
-            f"{prefix + '.' if prefix else ''}{unknown[0]}: unknown key "
-            f"(allowed: {', '.join(fields)})"
-        )
     values = {}
     for name, value in raw.items():
-        key = f"{prefix}.{name}" if prefix else name
-        values[name] = _convert(hints[name], value, key, fields[name].metadata, base_dir)
+        key = _join(prefix, name)
+        if not isinstance(name, str) or name not in fields:
+            by_override = isinstance(value, _Override | _OverrideSection)
+            origin = " (set by an override)" if by_override else ""
+            ctx.report(
+                key,
+                f"unknown key{origin}{_suggestion(str(name), fields)} (allowed here: {allowed})",
+            )
+            continue
+        try:
+            values[name] = _convert(hints[name], value, key, fields[name].metadata, ctx)
+        except _Invalid as e:
+            ctx.report(key, str(e))
     return cls(**values)
 
 
-def _convert(tp: Any, value: object, key: str, meta: Any, base_dir: Path) -> Any:
+def _is_text_type(tp: Any) -> bool:
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        inner = [a for a in args if a is not type(None)]
+        return len(inner) == 1 and _is_text_type(inner[0])
+    if typing.get_origin(tp) is Literal:
+        return all(isinstance(a, str) for a in args)
+    return tp in (str, Path)
+
+
+def _from_override(tp: Any, value: object) -> object:
+    if not isinstance(value, str):
+        return value
+    optional = typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in (
+        typing.get_args(tp)
+    )
+    if optional and value.strip() in ("null", "~"):
+        return None
+    if _is_text_type(tp):
+        return value
+    try:
+        return yaml.safe_load(value)
+    except yaml.YAMLError as e:
+        raise _Invalid(f"override value {value!r} is not a valid YAML value: {e}") from e
+
+
+def _convert(tp: Any, value: object, key: str, meta: Any, ctx: _Context) -> Any:
+    if isinstance(value, _Override):
+        if dataclasses.is_dataclass(tp):
+            raise _Invalid(f"an override must name one key inside the section (e.g. {key}.port)")
+        value = _from_override(tp, value.value)
+        return _convert(tp, value, key, meta, _Context(Path.cwd(), ctx.problems))
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if dataclasses.is_dataclass(tp):
-        return _build(tp, value, key, base_dir)  # type: ignore[arg-type]
+        return _build(tp, value, key, ctx)  # type: ignore[arg-type]
     if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
         (inner,) = [a for a in args if a is not type(None)]
-        return _convert(inner, value, key, meta, base_dir)
+        return _convert(inner, value, key, meta, ctx)
     if origin is Literal:
-        if value not in args:
-            raise ConfigError(f"{key}: {value!r} is not allowed (allowed: {', '.join(args)})")
+        allowed = ", ".join(repr(a) for a in args)
+        if not isinstance(value, str) or value not in args:
+            hint = _suggestion(value, map(str, args)) if isinstance(value, str) else ""
+            raise _Invalid(f"{_describe(value)} is not allowed{hint} (allowed: {allowed})")
         return value
     if origin is tuple:
         if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: expected a list, got {type(value).__name__}")
-        return tuple(_convert(args[0], v, f"{key}[{i}]", {}, base_dir) for i, v in enumerate(value))
+            raise _Invalid(f"expected a list, got {_describe(value)}")
+        items = []
+        for i, v in enumerate(value):
+            try:
+                items.append(_convert(args[0], v, f"{key}[{i}]", {}, ctx))
+            except _Invalid as e:
+                ctx.report(f"{key}[{i}]", str(e))
+        return tuple(items)
     if tp is Path:
-        if not isinstance(value, str) or not value:
-            raise ConfigError(f"{key}: expected a path (a non-empty string)")
-        p = Path(value).expanduser()
-        return p if p.is_absolute() else (base_dir / p).resolve()
+        return _convert_path(value, meta, ctx)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+            raise _Invalid(f"expected true or false, got {_describe(value)}")
         return value
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: expected a string, got {value!r}")
+            raise _Invalid(f"expected a string, got {_describe(value)}")
+        if meta.get("nonempty") and not value.strip():
+            raise _Invalid("must not be empty")
         return value
     if tp in (int, float):
-        # bool is an int in Python; `rate_hz: yes` is a mistake, not 1.
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: expected a number, got {value!r}")
-        if tp is int and not float(value).is_integer():
-            raise ConfigError(f"{key}: expected a whole number, got {value!r}")
-        number = tp(value)
-        if number != number or number in (float("inf"), float("-inf")):
-            raise ConfigError(f"{key}: must be finite, got {value!r}")
-        lo, hi = meta.get("min"), meta.get("max")
-        if (lo is not None and number < lo) or (hi is not None and number > hi):
-            raise ConfigError(f"{key}: {value!r} is out of range (allowed: {lo} to {hi})")
-        return number
+        return _convert_number(tp, value, meta)
     raise TypeError(f"{key}: config type {tp!r} is not supported by the loader")
+
+
+def _convert_path(value: object, meta: Any, ctx: _Context) -> Path:
+    if not isinstance(value, str) or not value.strip():
+        raise _Invalid(f"expected a path (a non-empty string), got {_describe(value)}")
+    p = Path(value).expanduser()
+    resolved = p if p.is_absolute() else (ctx.base_dir / p).resolve()
+    if meta.get("must_exist") and not resolved.is_file():
+        how = "" if p.is_absolute() else f" ({value!r} resolved against {ctx.base_dir})"
+        state = "is not a file" if resolved.exists() else "does not exist"
+        raise _Invalid(f"{resolved} {state}{how}")
+    return resolved
+
+
+def _convert_number(tp: type, value: object, meta: Any) -> float | int:
+    whole = tp is int
+    # bool is an int in Python; `rate_hz: yes` is a mistake, not 1.
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        wanted = "a whole number" if whole else "a number"
+        raise _Invalid(f"expected {wanted}, got {_describe(value)}")
+    if value != value or value in (float("inf"), float("-inf")):
+        raise _Invalid(f"must be finite, got {value!r}")
+    if whole and not float(value).is_integer():
+        raise _Invalid(f"expected a whole number, got {value!r}")
+    number: float | int = int(value) if whole else float(value)
+    choices = meta.get("choices")
+    if choices is not None and number not in choices:
+        raise _Invalid(f"{value!r} is not allowed (allowed: {', '.join(str(c) for c in choices)})")
+    lo, hi = meta.get("min"), meta.get("max")
+    if (lo is not None and number < lo) or (hi is not None and number > hi):
+        if lo is not None and hi is not None:
+            rule = f"allowed: {lo:g} to {hi:g}"
+        elif lo is not None:
+            rule = f"allowed: at least {lo:g}"
+        else:
+            rule = f"allowed: at most {hi:g}"
+        raise _Invalid(f"{value!r} is out of range ({rule})")
+    return number
+
+
+def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
+    """Rules that involve more than one key; each names the key to change."""
+    report = ctx.report
+    c = cfg.controller
+    if c.mode != "baseline" and c.model is None:
+        report("controller.model", f"required when controller.mode is {c.mode!r} (an ONNX file)")
+    if c.mode == "learned" and cfg.imu.rate_hz != IMU_RATE_HZ:
+        report(
+            "imu.rate_hz",
+            f"{cfg.imu.rate_hz} is not allowed with controller.mode 'learned' "
+            f"(allowed: {IMU_RATE_HZ}, the rate the IKD model's IMU window is defined at)",
+        )
+    if c.target_speed > cfg.car.max_speed:
+        report(
+            "controller.target_speed",
+            f"{c.target_speed:g} exceeds car.max_speed (allowed: 0 to {cfg.car.max_speed:g})",
+        )
+
+    imu = cfg.imu
+    if imu.mode == "binary" and VN100_BINARY_BASE_HZ % imu.rate_hz:
+        rates = [r for r in range(1, 401) if VN100_BINARY_BASE_HZ % r == 0]
+        report(
+            "imu.rate_hz",
+            f"{imu.rate_hz} is not 800 Hz divided by a whole number in binary mode "
+            f"(allowed: {', '.join(map(str, rates))})",
+        )
+    if imu.mode == "ascii" and imu.rate_hz not in VN100_ASCII_RATES:
+        report(
+            "imu.rate_hz",
+            f"{imu.rate_hz} is not an ASCII output rate of the VN-100 "
+            f"(allowed: {', '.join(map(str, VN100_ASCII_RATES))})",
+        )
+
+    car = cfg.car
+    if car.speed_to_erpm_gain == 0:
+        report("car.speed_to_erpm_gain", "must not be 0 (speed could not be commanded)")
+    if car.steering_angle_to_servo_gain == 0:
+        report("car.steering_angle_to_servo_gain", "must not be 0 (steering could not move)")
+    if car.servo_min >= car.servo_max:
+        report("car.servo_min", f"{car.servo_min:g} must be below car.servo_max {car.servo_max:g}")
+    elif not car.servo_min <= car.steering_angle_to_servo_offset <= car.servo_max:
+        report(
+            "car.steering_angle_to_servo_offset",
+            f"{car.steering_angle_to_servo_offset:g} is outside the servo clamp "
+            f"(allowed: car.servo_min {car.servo_min:g} to car.servo_max {car.servo_max:g})",
+        )
+    if abs(car.speed_to_erpm_offset) >= car.erpm_limit:
+        report(
+            "car.speed_to_erpm_offset",
+            f"{car.speed_to_erpm_offset:g} must be smaller in size than car.erpm_limit "
+            f"{car.erpm_limit:g}",
+        )
+
+    if cfg.lidar.first_step > cfg.lidar.last_step:
+        report("lidar.first_step", "must not exceed lidar.last_step")
+
+    js = cfg.joystick
+    if js.deadman_button == js.estop_button:
+        report("joystick.estop_button", "must differ from joystick.deadman_button")
+    if js.throttle_axis == js.steering_axis:
+        report("joystick.steering_axis", "must differ from joystick.throttle_axis")
+
+    col = cfg.collect
+    if col.speed_min > col.speed_max:
+        report("collect.speed_min", f"{col.speed_min:g} must not exceed collect.speed_max")
+    if col.speed_max > car.max_speed:
+        report(
+            "collect.speed_max",
+            f"{col.speed_max:g} exceeds car.max_speed (allowed: 0 to {car.max_speed:g})",
+        )
+    if col.curvature_max > car.max_curvature:
+        report(
+            "collect.curvature_max",
+            f"{col.curvature_max:g} exceeds car.max_curvature "
+            f"(allowed: 0 to {car.max_curvature:g})",
+        )
+    if col.hold_min > col.hold_max:
+        report("collect.hold_min", f"{col.hold_min:g} must not exceed collect.hold_max")
+
+    # An age shorter than two sample periods makes a healthy device look stale between
+    # two samples (jitter of a single period is normal on a serial line).
+    sup = cfg.supervisor
+    if sup.imu_max_age < 2.0 / imu.rate_hz:
+        report(
+            "supervisor.imu_max_age",
+            f"{sup.imu_max_age:g} s is under two IMU periods at imu.rate_hz {imu.rate_hz} "
+            f"(allowed: at least {2.0 / imu.rate_hz:g})",
+        )
+    if sup.vesc_max_age < 2.0 / cfg.vesc.poll_rate_hz:
+        report(
+            "supervisor.vesc_max_age",
+            f"{sup.vesc_max_age:g} s is under two telemetry periods at vesc.poll_rate_hz "
+            f"{cfg.vesc.poll_rate_hz:g} (allowed: at least {2.0 / cfg.vesc.poll_rate_hz:g})",
+        )

@@ -1,0 +1,41 @@
+"""`automata check-config FILE [--set KEY=VALUE ...]`: validate a config, print it resolved."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from automata import config
+
+# Exit status for a config that cannot be used (argparse itself uses 2 for bad arguments).
+EXIT_BAD_CONFIG = 1
+
+
+def configure(parser: argparse.ArgumentParser, name: str) -> None:
+    """Add the arguments of `check-config` (``name`` is the subcommand's name)."""
+    parser.add_argument(
+        "file",
+        help="the config YAML, or the name of a shipped one (ut_automata, bench)",
+    )
+    config.add_override_argument(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the resolved config as YAML; on a bad config print why, naming each key."""
+    path = _resolve(args.file)
+    try:
+        cfg = config.load(path, config.overrides_from(args.overrides))
+    except config.ConfigError as e:
+        print(f"automata check-config: {e}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    print(f"# resolved from {cfg.source}")
+    print(config.to_yaml(cfg), end="")
+    return 0
+
+
+def _resolve(name: str) -> str:
+    """A path as given, or a shipped config when the name matches one and no file does."""
+    if not Path(name).exists() and "/" not in name and config.shipped(name).is_file():
+        return str(config.shipped(name))
+    return name

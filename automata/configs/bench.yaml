@@ -1,0 +1,44 @@
+# The mocked car (automata/bench): the real process against fake devices on this machine.
+# The fakes create their serial ports as ptys behind stable symlinks; the bench passes the
+# paths it actually made (and any ephemeral TCP/UDP ports) as overrides, e.g.
+#   automata run --config automata/configs/bench.yaml \
+#       --set imu.port=/tmp/bench-1234/vn100 --set vesc.port=/tmp/bench-1234/vesc \
+#       --set lidar.port=40123 --set record.directory=/tmp/bench-1234/rec
+# or from Python: config.load(config.shipped("bench"), overrides={"imu.port": ...}).
+# Everything not stated here is the real car's default (automata/config.py), so the bench
+# drives with the same car constants and supervisor limits.
+
+imu:
+  port: /tmp/automata-bench/vn100   # FakeVn100's pty symlink (overridden by the bench)
+  mode: binary              # the fake boots in VNYMR and must be configured, like the sensor
+
+vesc:
+  port: /tmp/automata-bench/vesc    # FakeVesc's pty symlink (overridden by the bench)
+
+lidar:
+  transport: tcp            # FakeHokuyo is a SCIP 2.0 TCP server, like the sensor
+  host: 127.0.0.1           # the fake listens on loopback only
+  port: 10940               # the bench usually passes an ephemeral port instead
+
+localization:
+  bind_host: 127.0.0.1      # PosePublisher sends LOC2 datagrams over loopback
+  port: 5005                # the bench usually passes an ephemeral port instead
+
+joystick:
+  device: /tmp/automata-bench/js0   # no gamepad on the bench
+  required: false           # the process must start without one
+
+supervisor:
+  # BENCH ONLY: the mocked car has no operator to hold the deadman button, so the car arms
+  # as soon as every input is fresh. The runtime logs a loud warning when this is false.
+  # Never copy this line into a real car's config.
+  require_deadman: false
+
+route:
+  file: ../tracks/backyard_8turn.yaml  # the same track as the real car
+
+record:
+  directory: /tmp/automata-bench/recordings  # scratch space; tests pass their tmp_path
+
+status:
+  interval: 1.0             # s between status lines

@@ -1,0 +1,103 @@
+# The real car: UT Automata (1/10 scale, VN-100 + Hokuyo UST-10LX + VESC), current era.
+# Copy to /etc/automata/car.yaml and edit there. Check with:
+#   automata check-config /etc/automata/car.yaml
+# Relative paths resolve against this file's directory. Units: m, s, m/s, 1/m, rad.
+
+imu:
+  port: /dev/vn100          # udev symlink (systemd/): stable across USB re-enumeration
+  baud: 115200              # factory default; 200 Hz binary output uses 66% of it
+  rate_hz: 200              # the IKD model's IMU window is 100 samples = 0.5 s at 200 Hz
+  mode: binary              # TimeStartup+AngularRate+Accel; ASCII at 200 Hz would not fit the line
+  required: true            # no IMU, no learned command: the car must not start without it
+
+vesc:
+  port: /dev/vesc           # udev symlink to the VESC's USB-CDC port
+  baud: 115200              # ignored by USB-CDC, used when wired to the UART
+  command_rate_hz: 50.0     # >= 20 Hz keeps the firmware's 1000 ms watchdog fed
+  poll_rate_hz: 50.0        # GET_VALUES rate: wheel odometry for recording and staleness
+  brake_current_a: 20.0     # current used to hold the car once stopped (e-stop, shutdown)
+  required: true            # the motor controller is the car
+
+lidar:
+  transport: tcp            # the UST-10LX speaks SCIP 2.0 over TCP only
+  host: 192.168.0.10        # the sensor's factory address
+  port: 10940               # the sensor's factory port
+  first_step: 0             # the whole 270 degree field of view ...
+  last_step: 1080           # ... 1081 steps of 0.25 degree
+  cluster: 1                # full resolution: obstacles at 3 m are a few beams wide
+  mount_x: 0.2              # m ahead of the rear axle, where the sensor sits on the car
+  required: true            # obstacle checks need scans
+
+localization:
+  bind_host: 127.0.0.1      # the ENML bridge runs on the Jetson: never listen off-board
+  port: 5005                # where the bridge sends LOC2 datagrams
+  allow_sources: []         # empty: any sender on loopback
+  required: true            # the route is followed in the map frame
+
+joystick:
+  device: /dev/input/js0    # the F710's receiver on the Linux joystick API
+  throttle_axis: 1          # left stick vertical
+  steering_axis: 3          # right stick horizontal
+  invert_throttle: true     # the stick reads negative when pushed forward
+  invert_steering: true     # the stick reads positive to the right; curvature is left-positive
+  deadman_button: 4         # LB: hold to run, release to stop
+  estop_button: 1           # B: latches a stop until the deadman is released and pressed again
+  teleop_max_speed: 3.0     # m/s at full throttle in collect mode: the paper's 0..3 m/s
+  required: true            # the real car always has an operator holding the deadman
+
+car:
+  wheelbase: 0.324          # m, front to rear axle: curvature -> steering angle
+  length: 0.535             # m, bumper to bumper: the collision footprint
+  width: 0.281              # m
+  rear_overhang: 0.1055     # m, rear axle to rear bumper: where the footprint starts
+  speed_to_erpm_gain: 5356.0         # ERPM per m/s (check the sign on the car: drivers disagree)
+  speed_to_erpm_offset: 180.0        # ERPM at rest; the 2021 experiments used 160
+  steering_angle_to_servo_gain: -0.9015  # servo units per rad; negative: left is below centre
+  steering_angle_to_servo_offset: 0.5    # servo centre (2021 experiments: 0.426)
+  servo_min: 0.05           # the car's servo clamp: steering never commands past it
+  servo_max: 0.95
+  erpm_limit: 53740.0       # the VESC's configured limit (2021 experiments: 44000)
+  max_speed: 3.0            # m/s; the paper's data covers 0..3 m/s, the model knows no more
+  max_accel: 6.0            # m/s^2, the car's configured limit (PROTOCOLS.md)
+  max_decel: 6.0            # m/s^2, ditto; every supervisor stop brakes at this rate
+  max_curvature: 1.35       # 1/m, the paper's range (the servo allows about 1.68)
+
+controller:
+  mode: baseline            # baseline | ablation | learned; learned needs model:
+  model: null               # e.g. ../../models/backyard_learned.onnx (an exported IKD model)
+  rate_hz: 40.0             # the control step's rate: one step per LiDAR scan
+  target_speed: 2.0         # m/s along the route (the paper: 1.6..2.5 m/s)
+  carrot_distance: 1.0      # m ahead on the route the baseline steers towards
+  samples: 100              # candidate curvatures the baseline evaluates per step
+  obstacle_margin: 0.05     # m added around the footprint in collision checks
+  stop_margin: 0.3          # m kept free ahead of the bumper when stopping for an obstacle
+
+collect:
+  drive: joystick           # the operator drives, as in the paper; random: the random driver
+  speed_min: 0.0            # m/s, lower end of the random driver's speeds
+  speed_max: 3.0            # m/s, the paper's 3 m/s
+  curvature_max: 1.35       # 1/m, random curvatures in [-1.35, 1.35] as in the paper
+  hold_min: 0.5             # s, shortest time one random (v, c) is held
+  hold_max: 2.0             # s, longest: long enough to reach steady state
+  seed: null                # null: a fresh seed each run (it is logged)
+
+route:
+  file: ../tracks/backyard_8turn.yaml  # the paper's 8-turn backyard track
+  search_window: 3.0        # m ahead of the last progress searched for the car's position
+
+supervisor:
+  imu_max_age: 0.020        # s: four IMU periods; an older window misleads the model
+  localization_max_age: 0.250  # s: at 3 m/s that is 0.75 m driven on an old pose
+  lidar_max_age: 0.150      # s: six scan periods; obstacles must be seen
+  vesc_max_age: 0.250       # s: telemetry proves the motor controller is listening
+  require_deadman: true     # the real car drives only while the operator holds LB
+
+record:
+  enabled: true             # every run is training and debugging data
+  directory: /var/lib/automata/recordings  # the service's state directory
+  rotate_megabytes: 512.0   # a file small enough to copy off the car quickly
+  rotate_seconds: 600.0     # ... or ten minutes, whichever comes first
+
+status:
+  interval: 1.0             # s between status lines in the journal
+  latency_window: 400       # control steps for the step p50/p99: 10 s at 40 Hz
