@@ -626,11 +626,8 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
             f"{cfg.imu.rate_hz} is not allowed with controller.mode 'learned' "
             f"(allowed: {IMU_RATE_HZ}, the rate the IKD model's IMU window is defined at)",
         )
-    if c.target_speed > cfg.car.max_speed:
-        report(
-            "controller.target_speed",
-            f"{c.target_speed:g} exceeds car.max_speed (allowed: 0 to {cfg.car.max_speed:g})",
-        )
+    # target_speed and the collect ranges may exceed car.max_speed: lowering the car's
+    # limit for a cautious first run must not need three edits; the supervisor clips.
 
     imu = cfg.imu
     if imu.mode == "binary" and VN100_BINARY_BASE_HZ % imu.rate_hz:
@@ -679,17 +676,6 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
     col = cfg.collect
     if col.speed_min > col.speed_max:
         report("collect.speed_min", f"{col.speed_min:g} must not exceed collect.speed_max")
-    if col.speed_max > car.max_speed:
-        report(
-            "collect.speed_max",
-            f"{col.speed_max:g} exceeds car.max_speed (allowed: 0 to {car.max_speed:g})",
-        )
-    if col.curvature_max > car.max_curvature:
-        report(
-            "collect.curvature_max",
-            f"{col.curvature_max:g} exceeds car.max_curvature "
-            f"(allowed: 0 to {car.max_curvature:g})",
-        )
     if col.hold_min > col.hold_max:
         report("collect.hold_min", f"{col.hold_min:g} must not exceed collect.hold_max")
 

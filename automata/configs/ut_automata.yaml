@@ -55,9 +55,9 @@ car:
   steering_angle_to_servo_gain: -0.9015  # servo units per rad; negative: left is below centre
   steering_angle_to_servo_offset: 0.5    # servo centre (2021 experiments: 0.426)
   servo_min: 0.05           # the car's servo clamp: steering never commands past it
-  servo_max: 0.95
+  servo_max: 0.95           # ... and its other end
   erpm_limit: 53740.0       # the VESC's configured limit (2021 experiments: 44000)
-  max_speed: 3.0            # m/s; the paper's data covers 0..3 m/s, the model knows no more
+  max_speed: 3.0            # m/s, every command is clipped to it; the paper's data is 0..3 m/s
   max_accel: 6.0            # m/s^2, the car's configured limit (PROTOCOLS.md)
   max_decel: 6.0            # m/s^2, ditto; every supervisor stop brakes at this rate
   max_curvature: 1.35       # 1/m, the paper's range (the servo allows about 1.68)

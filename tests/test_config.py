@@ -1,0 +1,447 @@
+"""Config loading: every kind of mistake is an error that names its key path."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pytest
+
+from automata import config
+from automata.config import Config, ConfigError
+
+
+def _problem(raw: object, **kw: object) -> config.Problem:
+    with pytest.raises(ConfigError) as info:
+        config.from_dict(raw, **kw)  # type: ignore[arg-type]
+    assert len(info.value.problems) == 1, info.value.problems
+    return info.value.problems[0]
+
+
+def _write(tmp_path: Path, text: str, name: str = "car.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# --- defaults and shipped files -----------------------------------------------------------
+
+
+def test_empty_config_is_the_defaults() -> None:
+    assert config.from_dict({}) == Config()
+
+
+def test_defaults_are_the_current_car_constants() -> None:
+    car = Config().car
+    assert car.speed_to_erpm_gain == 5356.0
+    assert car.speed_to_erpm_offset == 180.0
+    assert car.steering_angle_to_servo_gain == -0.9015
+    assert car.steering_angle_to_servo_offset == 0.5
+    assert car.wheelbase == 0.324
+    assert (car.servo_min, car.servo_max) == (0.05, 0.95)
+    assert car.erpm_limit == 53740.0
+    assert car.max_accel == car.max_decel == 6.0
+
+
+@pytest.mark.parametrize("name", ["ut_automata", "bench"])
+def test_shipped_configs_load_with_the_shipped_track(name: str) -> None:
+    cfg = config.load(config.shipped(name))
+    assert cfg.source == config.shipped(name).resolve()
+    assert cfg.route.file == (config.SHIPPED_DIR.parent / "tracks" / "backyard_8turn.yaml")
+    assert cfg.route.file.is_file()
+
+
+def test_real_car_config_states_the_car_constants_and_requires_the_deadman() -> None:
+    cfg = config.load(config.shipped("ut_automata"))
+    assert cfg.car == config.CarConfig()
+    assert cfg.supervisor.require_deadman is True
+    assert cfg.supervisor.imu_max_age == 0.020
+    assert cfg.supervisor.localization_max_age == 0.250
+    assert cfg.supervisor.lidar_max_age == 0.150
+    assert cfg.supervisor.vesc_max_age == 0.250
+    assert (cfg.collect.speed_min, cfg.collect.speed_max, cfg.collect.curvature_max) == (
+        0.0,
+        3.0,
+        1.35,
+    )
+
+
+def test_real_car_config_states_every_key() -> None:
+    """The real car's file is the reference: every key written out (and so commented)."""
+    import yaml
+
+    raw = yaml.safe_load(config.shipped("ut_automata").read_text(encoding="utf-8"))
+    assert raw.keys() == config.to_dict(Config()).keys()
+    for section, keys in config.to_dict(Config()).items():
+        assert raw[section].keys() == keys.keys(), section
+
+
+def test_every_line_with_a_key_in_the_real_car_config_has_a_comment() -> None:
+    for line in config.shipped("ut_automata").read_text(encoding="utf-8").splitlines():
+        stripped = line.strip()
+        if stripped and not stripped.startswith("#") and line.startswith("  "):
+            assert "#" in line, f"uncommented key: {line!r}"
+
+
+def test_bench_config_disables_the_deadman_and_uses_loopback() -> None:
+    cfg = config.load(config.shipped("bench"))
+    assert cfg.supervisor.require_deadman is False
+    assert cfg.lidar.host == "127.0.0.1"
+    assert cfg.localization.bind_host == "127.0.0.1"
+    assert cfg.joystick.required is False
+    assert cfg.car == config.CarConfig()
+
+
+def test_to_yaml_round_trips(tmp_path: Path) -> None:
+    cfg = config.load(config.shipped("bench"))
+    again = config.load(_write(tmp_path, config.to_yaml(cfg)))
+    assert config.to_dict(again) == config.to_dict(cfg)
+
+
+# --- unknown keys -------------------------------------------------------------------------
+
+
+def test_unknown_section_suggests_the_close_one() -> None:
+    p = _problem({"imuu": {}})
+    assert p.key == "imuu"
+    assert "unknown key" in p.message
+    assert "did you mean 'imu'?" in p.message
+    assert "supervisor" in p.message  # the allowed keys are listed
+
+
+def test_all_unknown_keys_are_reported_at_once() -> None:
+    with pytest.raises(ConfigError) as info:
+        config.from_dict({"supervisor": {"require_deadmen": False}, "car": {"wheelbse": 0.3}})
+    assert info.value.keys == ("supervisor.require_deadmen", "car.wheelbse")
+    text = str(info.value)
+    assert "did you mean 'require_deadman'?" in text
+    assert "did you mean 'wheelbase'?" in text
+
+
+def test_unknown_key_without_a_close_match_lists_the_allowed() -> None:
+    p = _problem({"imu": {"zzzz": 1}})
+    assert p.key == "imu.zzzz"
+    assert "did you mean" not in p.message
+    assert "port, baud, rate_hz, mode, required" in p.message
+
+
+def test_non_string_key_is_unknown() -> None:
+    assert _problem({"imu": {5: 1}}).key == "imu.5"
+
+
+# --- wrong types --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("raw", "key", "words"),
+    [
+        ({"imu": {"rate_hz": "fast"}}, "imu.rate_hz", "expected a whole number"),
+        ({"imu": {"rate_hz": True}}, "imu.rate_hz", "expected a whole number"),
+        ({"imu": {"rate_hz": 200.5}}, "imu.rate_hz", "expected a whole number"),
+        ({"car": {"max_speed": "3"}}, "car.max_speed", "expected a number"),
+        ({"car": {"max_speed": None}}, "car.max_speed", "expected a number, got null"),
+        ({"imu": {"required": "yes"}}, "imu.required", "expected true or false"),
+        ({"imu": {"port": 5}}, "imu.port", "expected a string"),
+        ({"imu": {"port": ""}}, "imu.port", "must not be empty"),
+        ({"localization": {"allow_sources": "1.2.3.4"}}, "localization.allow_sources", "list"),
+        ({"localization": {"allow_sources": ["a", 3]}}, "localization.allow_sources[1]", "str"),
+        ({"imu": [1, 2]}, "imu", "must be a mapping"),
+        ({"imu": "x"}, "imu", "must be a mapping of keys (port, baud"),
+    ],
+)
+def test_wrong_type_names_the_key_and_the_expected_type(raw: object, key: str, words: str) -> None:
+    p = _problem(raw)
+    assert p.key == key
+    assert words in p.message
+
+
+def test_top_level_must_be_a_mapping() -> None:
+    p = _problem([1, 2])
+    assert p.key == ""
+    assert "top level must be a mapping" in p.message
+
+
+def test_an_empty_section_means_defaults() -> None:
+    assert config.from_dict({"imu": None}).imu == config.ImuConfig()
+
+
+def test_whole_float_is_accepted_for_an_int_and_int_for_a_float() -> None:
+    cfg = config.from_dict({"imu": {"rate_hz": 100.0}, "car": {"max_speed": 2}})
+    assert cfg.imu.rate_hz == 100
+    assert isinstance(cfg.imu.rate_hz, int)
+    assert cfg.car.max_speed == 2.0
+    assert isinstance(cfg.car.max_speed, float)
+
+
+# --- ranges, choices, literals ------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("raw", "key", "allowed"),
+    [
+        ({"controller": {"rate_hz": 0.5}}, "controller.rate_hz", "allowed: 1 to 200"),
+        ({"car": {"max_decel": 0}}, "car.max_decel", "allowed: 0.1 to 50"),
+        ({"lidar": {"port": 70000}}, "lidar.port", "allowed: 1 to 65535"),
+        ({"vesc": {"command_rate_hz": 10}}, "vesc.command_rate_hz", "allowed: 20 to 1000"),
+        ({"collect": {"seed": -1}}, "collect.seed", "allowed: 0 to"),
+    ],
+)
+def test_out_of_range_names_the_key_and_the_range(raw: object, key: str, allowed: str) -> None:
+    p = _problem(raw)
+    assert p.key == key
+    assert "out of range" in p.message
+    assert allowed in p.message
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_non_finite_numbers_are_refused(bad: float) -> None:
+    p = _problem({"car": {"max_speed": bad}})
+    assert p.key == "car.max_speed"
+    assert "finite" in p.message
+
+
+def test_nan_from_yaml_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as info:
+        config.load(_write(tmp_path, "car:\n  max_speed: .nan\n"))
+    assert info.value.keys == ("car.max_speed",)
+
+
+def test_numeric_choice_lists_the_allowed_values() -> None:
+    p = _problem({"imu": {"baud": 100000}})
+    assert p.key == "imu.baud"
+    assert "115200" in p.message
+    assert "921600" in p.message
+
+
+def test_bad_literal_lists_the_allowed_and_suggests() -> None:
+    p = _problem({"controller": {"mode": "learnd"}})
+    assert p.key == "controller.mode"
+    assert "'baseline', 'ablation', 'learned'" in p.message
+    assert "did you mean 'learned'?" in p.message
+
+
+def test_literal_of_the_wrong_type() -> None:
+    p = _problem({"lidar": {"transport": 5}})
+    assert p.key == "lidar.transport"
+    assert "'tcp', 'udp'" in p.message
+
+
+# --- paths --------------------------------------------------------------------------------
+
+
+def test_relative_paths_resolve_against_the_config_file(tmp_path: Path) -> None:
+    (tmp_path / "models").mkdir()
+    model = tmp_path / "models" / "m.onnx"
+    model.write_bytes(b"x")
+    sub = tmp_path / "etc"
+    sub.mkdir()
+    path = _write(
+        sub,
+        "controller:\n  mode: learned\n  model: ../models/m.onnx\nrecord:\n  directory: rec\n",
+    )
+    cfg = config.load(path)
+    assert cfg.controller.model == model.resolve()
+    assert cfg.record.directory == (sub / "rec").resolve()
+
+
+def test_missing_file_names_the_key_and_the_resolved_path(tmp_path: Path) -> None:
+    path = _write(tmp_path, "route:\n  file: tracks/nope.yaml\n")
+    with pytest.raises(ConfigError) as info:
+        config.load(path)
+    (p,) = info.value.problems
+    assert p.key == "route.file"
+    assert str(tmp_path / "tracks" / "nope.yaml") in p.message
+    assert "does not exist" in p.message
+    assert str(path) in str(info.value)  # the file is named too
+
+
+def test_a_directory_is_not_a_model_file(tmp_path: Path) -> None:
+    p = _problem({"controller": {"model": str(tmp_path)}})
+    assert p.key == "controller.model"
+    assert "is not a file" in p.message
+
+
+@pytest.mark.parametrize("bad", ["", 5, ["a"]])
+def test_a_path_must_be_a_non_empty_string(bad: object) -> None:
+    p = _problem({"record": {"directory": bad}})
+    assert p.key == "record.directory"
+    assert "expected a path" in p.message
+
+
+@pytest.mark.parametrize("mode", ["ablation", "learned"])
+def test_model_is_required_for_ablation_and_learned(mode: str) -> None:
+    p = _problem({"controller": {"mode": mode}})
+    assert p.key == "controller.model"
+    assert "required" in p.message
+    assert mode in p.message
+
+
+def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read"):
+        config.load(tmp_path / "missing.yaml")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        config.load(_write(tmp_path, "imu: [\n"))
+
+
+def test_duplicate_keys_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="duplicate key 'port'"):
+        config.load(_write(tmp_path, "imu:\n  port: /dev/a\n  port: /dev/b\n"))
+
+
+def test_an_empty_file_is_the_defaults(tmp_path: Path) -> None:
+    cfg = config.load(_write(tmp_path, "# nothing\n"))
+    assert config.to_dict(cfg) == config.to_dict(Config())
+
+
+# --- rules across keys --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("raw", "key"),
+    [
+        ({"car": {"servo_min": 0.9, "servo_max": 0.1}}, "car.servo_min"),
+        ({"car": {"steering_angle_to_servo_offset": 0.99}}, "car.steering_angle_to_servo_offset"),
+        ({"car": {"speed_to_erpm_gain": 0}}, "car.speed_to_erpm_gain"),
+        ({"car": {"steering_angle_to_servo_gain": 0}}, "car.steering_angle_to_servo_gain"),
+        ({"car": {"speed_to_erpm_offset": 60000}}, "car.speed_to_erpm_offset"),
+        ({"lidar": {"first_step": 900, "last_step": 100}}, "lidar.first_step"),
+        ({"joystick": {"estop_button": 4}}, "joystick.estop_button"),
+        ({"joystick": {"steering_axis": 1}}, "joystick.steering_axis"),
+        ({"collect": {"speed_min": 2.5, "speed_max": 2.0}}, "collect.speed_min"),
+        ({"collect": {"hold_min": 3.0}}, "collect.hold_min"),
+        ({"imu": {"rate_hz": 300}}, "imu.rate_hz"),
+        (
+            {"imu": {"mode": "ascii", "rate_hz": 80}, "supervisor": {"imu_max_age": 1}},
+            "imu.rate_hz",
+        ),
+        ({"supervisor": {"imu_max_age": 0.005}}, "supervisor.imu_max_age"),
+        ({"vesc": {"poll_rate_hz": 5}}, "supervisor.vesc_max_age"),
+    ],
+)
+def test_cross_field_rules_name_the_key_to_change(raw: object, key: str) -> None:
+    assert _problem(raw).key == key
+
+
+def test_learned_mode_needs_the_models_imu_rate(tmp_path: Path) -> None:
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"x")
+    raw = {
+        "controller": {"mode": "learned", "model": str(model)},
+        "imu": {"rate_hz": 100},
+    }
+    p = _problem(raw)
+    assert p.key == "imu.rate_hz"
+    assert "200" in p.message
+
+
+def test_lowering_the_car_speed_limit_needs_one_edit() -> None:
+    cfg = config.from_dict({"car": {"max_speed": 1.0, "max_curvature": 0.5}})
+    assert cfg.car.max_speed == 1.0  # target_speed 2 and collect.speed_max 3 stay legal
+
+
+def test_cross_field_rules_wait_for_clean_fields() -> None:
+    # A wrong type must not be hidden behind (or produce) a confusing cross-field message.
+    with pytest.raises(ConfigError) as info:
+        config.from_dict({"car": {"servo_min": "x"}, "joystick": {"estop_button": 4}})
+    assert info.value.keys == ("car.servo_min",)
+
+
+# --- overrides ----------------------------------------------------------------------------
+
+
+def test_overrides_set_keys_by_dotted_path(tmp_path: Path) -> None:
+    cfg = config.load(
+        config.shipped("bench"),
+        overrides={
+            "imu.port": "/dev/pts/5",
+            "vesc.baud": "230400",
+            "supervisor.require_deadman": "true",
+            "lidar.port": 4000,
+            "collect.seed": "7",
+        },
+    )
+    assert cfg.imu.port == "/dev/pts/5"
+    assert cfg.vesc.baud == 230400
+    assert cfg.supervisor.require_deadman is True
+    assert cfg.lidar.port == 4000
+    assert cfg.collect.seed == 7
+    assert cfg.vesc.port == "/tmp/automata-bench/vesc"  # the rest is the file's
+
+
+def test_override_text_is_verbatim_for_string_keys() -> None:
+    # "0012" would be a number as YAML; a port name stays what was typed.
+    cfg = config.from_dict({}, overrides={"imu.port": "0012", "imu.mode": "ascii"})
+    assert cfg.imu.port == "0012"
+    assert cfg.imu.mode == "ascii"
+
+
+def test_override_null_clears_an_optional_key(tmp_path: Path) -> None:
+    cfg = config.load(config.shipped("bench"), overrides={"route.file": "null"})
+    assert cfg.route.file is None
+
+
+def test_override_list_value() -> None:
+    cfg = config.from_dict({}, overrides={"localization.allow_sources": "[127.0.0.1, 10.0.0.2]"})
+    assert cfg.localization.allow_sources == ("127.0.0.1", "10.0.0.2")
+
+
+def test_override_relative_path_resolves_against_the_cwd(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    cfg = config.load(config.shipped("bench"), overrides={"record.directory": "rec"})
+    assert cfg.record.directory == tmp_path / "rec"
+
+
+def test_override_errors_name_the_key() -> None:
+    with pytest.raises(ConfigError) as info:
+        config.load(
+            config.shipped("bench"),
+            overrides={"imu.prot": "/dev/pts/5", "vesc.baud": "fast"},
+        )
+    problems = {p.key: p.message for p in info.value.problems}
+    assert "did you mean 'port'?" in problems["imu.prot"]
+    assert "set by an override" in problems["imu.prot"]
+    assert "expected a whole number" in problems["vesc.baud"]
+
+
+def test_override_must_name_a_key_not_a_section() -> None:
+    p = _problem({}, overrides={"imu": "x"})
+    assert p.key == "imu"
+    assert "one key inside the section" in p.message
+
+
+def test_override_of_an_unknown_section() -> None:
+    p = _problem({}, overrides={"supervisr.require_deadman": "false"})
+    assert p.key == "supervisr"
+    assert "did you mean 'supervisor'?" in p.message
+
+
+def test_override_key_must_be_dotted_path() -> None:
+    p = _problem({}, overrides={"imu..port": "x"})
+    assert p.key == "imu..port"
+
+
+def test_overrides_do_not_change_the_raw_data() -> None:
+    raw = {"imu": {"port": "/dev/a"}}
+    config.from_dict(raw, overrides={"imu.port": "/dev/b"})
+    assert raw == {"imu": {"port": "/dev/a"}}
+
+
+def test_parse_override() -> None:
+    assert config.parse_override("imu.port=/dev/pts/5") == ("imu.port", "/dev/pts/5")
+    assert config.parse_override("a.b=x=y") == ("a.b", "x=y")
+    assert config.parse_override("a.b=") == ("a.b", "")
+    for bad in ["imu.port", "=x", "imu port=x", "imu.=x"]:
+        with pytest.raises(argparse.ArgumentTypeError):
+            config.parse_override(bad)
+
+
+def test_override_argument_is_repeatable_and_later_wins() -> None:
+    parser = argparse.ArgumentParser()
+    config.add_override_argument(parser)
+    args = parser.parse_args(["--set", "imu.port=/a", "--set", "imu.port=/b", "--set", "x.y=1"])
+    assert config.overrides_from(args.overrides) == {"imu.port": "/b", "x.y": "1"}
+    assert parser.parse_args([]).overrides == []
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--set", "nonsense"])

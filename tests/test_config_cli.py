@@ -1,0 +1,71 @@
+"""`automata check-config`: prints the resolved config, or fails naming the key."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from automata import cli, config
+
+
+def test_prints_the_resolved_config_as_yaml(capsys: pytest.CaptureFixture[str]) -> None:
+    status = cli.main(["check-config", str(config.shipped("ut_automata"))])
+    out = capsys.readouterr().out
+    assert status == 0
+    printed = yaml.safe_load(out)
+    assert printed == config.to_dict(config.load(config.shipped("ut_automata")))
+    assert printed["route"]["file"] == str(config.SHIPPED_DIR.parent / "tracks/backyard_8turn.yaml")
+    assert out.startswith(f"# resolved from {config.shipped('ut_automata')}")
+
+
+def test_a_shipped_config_by_name_with_overrides(capsys: pytest.CaptureFixture[str]) -> None:
+    status = cli.main(
+        ["check-config", "bench", "--set", "imu.port=/dev/pts/5", "--set", "lidar.port=4000"]
+    )
+    printed = yaml.safe_load(capsys.readouterr().out)
+    assert status == 0
+    assert printed["imu"]["port"] == "/dev/pts/5"
+    assert printed["lidar"]["port"] == 4000
+    assert printed["supervisor"]["require_deadman"] is False
+
+
+def test_bad_config_exits_non_zero_naming_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "car.yaml"
+    path.write_text("supervisor:\n  require_deadmen: false\n", encoding="utf-8")
+    status = cli.main(["check-config", str(path)])
+    captured = capsys.readouterr()
+    assert status != 0
+    assert captured.out == ""
+    assert "supervisor.require_deadmen" in captured.err
+    assert "did you mean 'require_deadman'?" in captured.err
+
+
+def test_bad_override_exits_non_zero_naming_the_key(capsys: pytest.CaptureFixture[str]) -> None:
+    status = cli.main(["check-config", "bench", "--set", "car.max_speed=-1"])
+    assert status != 0
+    assert "car.max_speed" in capsys.readouterr().err
+
+
+def test_malformed_set_is_an_argument_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        cli.main(["check-config", "bench", "--set", "imu.port"])
+    assert info.value.code == 2
+    assert "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_the_installed_command_fails_on_a_missing_file(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "automata.cli", "check-config", str(tmp_path / "none.yaml")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 1
+    assert "cannot read" in proc.stderr
