@@ -1,0 +1,250 @@
+"""Read recordings back: typed messages in log-time order, across files, tolerating a cut tail.
+
+The reader never needs the summary: it walks the file record by record (the recovery path is
+the only path), so a file whose writer was killed yields every record in its complete chunks
+and stops cleanly at the torn one. Each file's outcome is in ``RecordingReader.reports``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import logging
+import os
+import struct
+from collections.abc import Collection, Iterable, Iterator
+from dataclasses import dataclass, field
+from io import BytesIO
+from pathlib import Path
+from typing import IO, Any, Final
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, McapRecord, Message, Metadata
+from mcap.stream_reader import breakup_chunk
+
+from automata.record.codec import Message as Payload
+from automata.record.codec import decode
+from automata.record.errors import DecodeError, RecordReadError
+from automata.record.schema import META_CONFIG, META_RECORDING, TOPICS
+
+log = logging.getLogger(__name__)
+
+MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
+# Records are stamped on receipt and put within one control period, so a file's disorder is
+# milliseconds; one second of reordering is ample. A record later than that is dropped and
+# counted (``FileReport.late``) rather than yielded out of order.
+REORDER_WINDOW_NS: Final = 1_000_000_000
+_HEAD: Final = struct.Struct("<BQ")
+# What a torn or damaged record can raise while being parsed.
+_PARSE_ERRORS: Final = (McapError, struct.error, ValueError, zstandard.ZstdError, EOFError)
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """One recorded message: its topic, log time (host monotonic ns) and typed payload."""
+
+    topic: str
+    log_time_ns: int
+    message: Payload
+
+
+@dataclass(slots=True)
+class FileReport:
+    """What reading one file found."""
+
+    path: Path
+    complete: bool = False  # the footer was reached: the writer closed the file
+    messages: int = 0  # yielded
+    late: int = 0  # dropped: out of order by more than REORDER_WINDOW_NS
+    undecodable: int = 0  # dropped: payload did not decode to its topic's type
+    unknown_topic: int = 0  # skipped: a channel this version does not know
+    stop: str | None = None  # why reading ended before a footer (torn tail, damage)
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingInfo:
+    """The metadata a file starts with."""
+
+    path: Path
+    session: str
+    file_index: int
+    schema_version: str
+    unix_minus_monotonic_ns: int | None
+    config: dict[str, Any] = field(repr=False)
+    metadata: dict[str, dict[str, str]] = field(repr=False)
+
+
+def _open(path: Path) -> IO[bytes]:
+    try:
+        f = open(path, "rb")  # noqa: SIM115 -- closed by the caller's with-block
+    except OSError as e:
+        raise RecordReadError(f"{path}: cannot open: {e.strerror}") from e
+    if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        f.close()
+        raise RecordReadError(f"{path}: not an MCAP file (bad magic)")
+    return f
+
+
+def _records(f: IO[bytes], report: FileReport) -> Iterator[McapRecord]:
+    """Top-level records in file order, chunks opened; stops at the first torn record."""
+    size = os.fstat(f.fileno()).st_size
+    while True:
+        offset = f.tell()
+        head = f.read(_HEAD.size)
+        if len(head) < _HEAD.size:
+            report.stop = f"truncated at byte {offset} (no footer)"
+            return
+        opcode, length = _HEAD.unpack(head)
+        if length > size - offset - _HEAD.size:
+            report.stop = f"truncated record at byte {offset}"
+            return
+        body = f.read(length)
+        stream = ReadDataStream(BytesIO(body))
+        try:
+            if opcode == Opcode.CHUNK:
+                yield from breakup_chunk(Chunk.read(stream), validate_crc=True)
+            elif opcode == Opcode.CHANNEL:
+                yield Channel.read(stream)
+            elif opcode == Opcode.MESSAGE:
+                yield Message.read(stream, length)
+            elif opcode == Opcode.METADATA:
+                yield Metadata.read(stream)
+            elif opcode == Opcode.FOOTER:
+                report.complete = True
+                return
+            elif opcode == 0 or opcode > 0x7F:
+                # Opcode 0 is reserved: zeros at the tail are what a power cut leaves.
+                report.stop = f"invalid opcode {opcode:#x} at byte {offset}"
+                return
+        except _PARSE_ERRORS as e:
+            report.stop = f"damaged record at byte {offset}: {e}"
+            return
+
+
+def _unflatten(flat: dict[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, text in flat.items():
+        node = out
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        try:
+            node[leaf] = json.loads(text)
+        except json.JSONDecodeError:
+            node[leaf] = text
+    return out
+
+
+def read_info(path: str | Path) -> RecordingInfo:
+    """The metadata at the start of a recording file (written before any chunk)."""
+    path = Path(path)
+    metadata: dict[str, dict[str, str]] = {}
+    report = FileReport(path)
+    with _open(path) as f:
+        for rec in _records(f, report):
+            if isinstance(rec, Metadata):
+                metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Channel | Message):
+                break
+    rec_meta = metadata.get(META_RECORDING)
+    if rec_meta is None:
+        raise RecordReadError(f"{path}: no {META_RECORDING} metadata: not an automata recording")
+    offset = rec_meta.get("unix_minus_monotonic_ns")
+    return RecordingInfo(
+        path=path,
+        session=rec_meta.get("session", str(path)),
+        file_index=int(rec_meta.get("file_index", "0")),
+        schema_version=rec_meta.get("schema_version", ""),
+        unix_minus_monotonic_ns=int(offset) if offset is not None else None,
+        config=_unflatten(metadata.get(META_CONFIG, {})),
+        metadata=metadata,
+    )
+
+
+def sessions(paths: Iterable[str | Path]) -> list[list[RecordingInfo]]:
+    """Files grouped by recording session (one process run), each group in rotation order.
+
+    Log times are per-boot monotonic clocks, so two sessions must never be merged in time.
+    """
+    groups: dict[str, list[RecordingInfo]] = {}
+    for p in paths:
+        info = read_info(p)
+        groups.setdefault(info.session, []).append(info)
+    ordered = [sorted(g, key=lambda i: i.file_index) for g in groups.values()]
+    return sorted(ordered, key=lambda g: (str(g[0].path.name), g[0].session))
+
+
+class RecordingReader:
+    """Iterate the records of one or more files in log-time order.
+
+    ``topics`` restricts what is decoded (decoding scans costs the most). Reading several
+    files merges them by log time: pass the files of one session (see ``sessions``).
+    """
+
+    def __init__(self, paths: Iterable[str | Path], topics: Collection[str] | None = None):
+        self.paths = [Path(p) for p in paths]
+        unknown = set(topics or ()) - set(TOPICS)
+        if unknown:
+            raise ValueError(f"unknown topics {sorted(unknown)} (known: {', '.join(TOPICS)})")
+        self.topics = frozenset(topics) if topics is not None else frozenset(TOPICS)
+        self.reports: dict[Path, FileReport] = {p: FileReport(p) for p in self.paths}
+
+    def __iter__(self) -> Iterator[Record]:
+        iters = [self._read_file(p) for p in self.paths]
+        if len(iters) == 1:
+            return iters[0]
+        return heapq.merge(*iters, key=lambda r: r.log_time_ns)
+
+    def _read_file(self, path: Path) -> Iterator[Record]:
+        report = self.reports[path]
+        with _open(path) as f:
+            channels: dict[int, str | None] = {}
+            pending: list[tuple[int, int, Record]] = []
+            last_out: int | None = None
+            seq = 0
+            for rec in _records(f, report):
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic if rec.topic in TOPICS else None
+                    continue
+                if not isinstance(rec, Message):
+                    continue
+                topic = channels.get(rec.channel_id)
+                if topic is None:
+                    report.unknown_topic += 1
+                    continue
+                if topic not in self.topics:
+                    continue
+                if last_out is not None and rec.log_time < last_out:
+                    report.late += 1
+                    continue
+                try:
+                    payload = decode(topic, rec.data)
+                except DecodeError as e:
+                    report.undecodable += 1
+                    if report.undecodable == 1:
+                        log.warning("%s: undecodable record (further ones counted): %s", path, e)
+                    continue
+                heapq.heappush(pending, (rec.log_time, seq, Record(topic, rec.log_time, payload)))
+                seq += 1
+                horizon = rec.log_time - REORDER_WINDOW_NS
+                while pending and pending[0][0] <= horizon:
+                    last_out = pending[0][0]
+                    report.messages += 1
+                    yield heapq.heappop(pending)[2]
+            while pending:
+                report.messages += 1
+                yield heapq.heappop(pending)[2]
+        if report.stop is not None:
+            log.info("%s: %s; %d records recovered", path, report.stop, report.messages)
+        if report.late:
+            log.warning("%s: %d records out of order by > 1 s were dropped", path, report.late)
+
+
+def read_records(
+    paths: Iterable[str | Path], topics: Collection[str] | None = None
+) -> Iterator[Record]:
+    """Shorthand for ``iter(RecordingReader(paths, topics))``."""
+    return iter(RecordingReader(paths, topics))

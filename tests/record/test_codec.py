@@ -1,0 +1,108 @@
+"""Every topic's message survives encode -> decode; the JSON is strict and schema-shaped."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
+from automata.record import codec
+from automata.record.errors import DecodeError, MessageTypeError, UnknownTopicError
+from automata.record.schema import TOPICS
+
+
+def _strict(data: bytes) -> object:
+    def reject(token: str) -> object:
+        raise AssertionError(f"non-standard JSON token {token}")
+
+    return json.loads(data, parse_constant=reject)
+
+
+SAMPLES = {
+    "/imu": ImuSample(5, 7, (0.1, -0.2, -9.81), (0.01, 0.02, -0.5)),
+    "/odom": Odometry(9, 1.5, 8214.0, 12.3, 0, 0.2, 3.0, 1234, 41.0),
+    "/pose": Pose(11, 1.7e9, 1.0, -2.0, 0.5, "gdc", 42),
+    "/joystick": JoystickState(13, (0.0, -1.0, 0.5), (True, False), 0.5, -0.25, True, False),
+    "/command/baseline": Command(2.0, -0.5),
+    "/command/final": Command(1.5, 0.25),
+    "/supervisor": {"armed": True, "reason": "ok", "fallbacks": 3, "speed_limit": 2.5},
+}
+
+
+@pytest.mark.parametrize("topic", sorted(SAMPLES))
+def test_round_trip(topic: str) -> None:
+    msg = SAMPLES[topic]
+    data = codec.encode(topic, msg)
+    obj = _strict(data)
+    assert isinstance(obj, dict)
+    for key in TOPICS[topic].json_schema.get("required", []):
+        assert key in obj
+    assert codec.decode(topic, data) == msg
+
+
+def test_every_topic_is_covered() -> None:
+    assert set(SAMPLES) | {"/scan"} == set(TOPICS)
+
+
+def test_scan_round_trip_is_lossless_with_nan() -> None:
+    ranges = np.array([1.234567, np.nan, 0.02, 10.5], dtype=np.float32)
+    angles = np.linspace(-2.35, 2.35, 4).astype(np.float32)
+    data = codec.encode("/scan", Scan(3, 99, ranges, angles))
+    _strict(data)
+    back = codec.decode("/scan", data)
+    assert isinstance(back, Scan)
+    assert back.t_host_ns == 3
+    assert back.t_sensor_ms == 99
+    np.testing.assert_array_equal(back.ranges_m, ranges)  # NaN == NaN here
+    np.testing.assert_array_equal(back.angles, angles)
+    assert back.ranges_m.dtype == np.float32
+
+
+def test_non_finite_become_null_and_read_back_as_nan() -> None:
+    data = codec.encode("/command/final", Command(math.nan, math.inf))
+    assert _strict(data) == {"speed": None, "curvature": None}
+    back = codec.decode("/command/final", data)
+    assert isinstance(back, Command)
+    assert math.isnan(back.speed)
+    assert math.isnan(back.curvature)
+    sup = codec.encode("/supervisor", {"x": float("nan"), "nested": [float("-inf"), 1.0]})
+    assert _strict(sup) == {"x": None, "nested": [None, 1.0]}
+
+
+@given(
+    accel=st.tuples(*[st.floats(allow_nan=True, allow_infinity=False)] * 3),
+    gyro=st.tuples(*[st.floats(allow_nan=False, allow_infinity=False)] * 3),
+    t=st.integers(min_value=0, max_value=2**63 - 1),
+    ts=st.none() | st.integers(min_value=0, max_value=2**63 - 1),
+)
+def test_imu_round_trip_property(
+    accel: tuple[float, float, float], gyro: tuple[float, float, float], t: int, ts: int | None
+) -> None:
+    back = codec.decode("/imu", codec.encode("/imu", ImuSample(t, ts, accel, gyro)))
+    assert isinstance(back, ImuSample)
+    assert back.t_host_ns == t
+    assert back.t_sensor_ns == ts
+    assert back.gyro == gyro
+    for a, b in zip(back.accel, accel, strict=True):
+        assert (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def test_wrong_type_and_unknown_topic_are_typed_errors() -> None:
+    with pytest.raises(MessageTypeError, match="/imu: expected ImuSample, got Command"):
+        codec.encode("/imu", Command(1.0, 0.0))
+    with pytest.raises(UnknownTopicError, match="/nope"):
+        codec.encode("/nope", Command(1.0, 0.0))
+    with pytest.raises(DecodeError, match="not JSON"):
+        codec.decode("/imu", b"\xff{")
+    with pytest.raises(DecodeError, match="does not match"):
+        codec.decode("/imu", b'{"t_host_ns": 1}')
+    with pytest.raises(DecodeError, match="scan array"):
+        codec.decode(
+            "/scan",
+            b'{"t_host_ns":1,"t_sensor_ms":1,"count":3,"ranges_f32le":"AAAAAA==","angles_f32le":""}',
+        )
