@@ -1,0 +1,372 @@
+"""The safety supervisor: the only path from any controller to the motor.
+
+Pure: the caller passes the time and the newest inputs; no clocks, no I/O. Each control step
+the runtime calls ``supervisor.step(inputs, proposed, now_ns)`` and sends the returned
+``command`` (always finite and within the car's limits) to the VESC.
+
+Rules, in the order they are applied:
+
+- Limits: |v| <= ``car.max_speed`` (and within ``car.erpm_limit``), |c| <= ``car.max_curvature``
+  (and within what the servo clamp can steer); speed changes at most ``car.max_accel`` when its
+  magnitude grows and ``car.max_decel`` when it shrinks, against the last output, over the time
+  since the last step (capped at `MAX_STEP_DT`). A reversal stops at zero first.
+- A non-finite proposed command is a fault for that step, counted: the ``fallback`` (the
+  baseline) drives instead when it is finite, otherwise the car stops.
+- Stop reasons: any monitored input stale (older than its ``supervisor.*_max_age``, or never
+  received), localization lost, a VESC fault code, the deadman not held (when required), a
+  latched e-stop, a shutdown request, no command. Any of them: decelerate to zero at
+  ``car.max_decel`` holding the last curvature, and report the reasons. Staleness and the
+  deadman do not latch: the car re-arms when they clear, ramping up at ``car.max_accel``.
+- E-stop: pressing the button latches ``ESTOP``. It is released only by releasing the e-stop
+  and the deadman and then pressing the deadman again (a deliberate, fresh hold-to-run), or by
+  `Supervisor.reset`. Without a joystick (the bench) only `reset` releases it.
+- Shutdown (SIGINT/SIGTERM): latches for good; the car brakes to zero and ``brake`` is set,
+  after which the runtime may release the motor and exit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from enum import Enum
+
+from automata.config import CarConfig, SupervisorConfig
+from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
+
+# A late step must not license a speed jump: while no command was sent the car did not
+# accelerate, so the ramp is computed over at most this long (four periods at 40 Hz).
+MAX_STEP_DT = 0.1  # s
+
+# Steering angles are kept short of 90 degrees, where tan() and so curvature blow up.
+_MAX_STEERING_ANGLE = 1.5  # rad
+
+_NS_PER_S = 1_000_000_000
+
+
+class Input(str, Enum):
+    """An input whose age the supervisor watches."""
+
+    IMU = "imu"
+    LOCALIZATION = "localization"
+    LIDAR = "lidar"
+    VESC = "vesc"
+
+
+ALL_INPUTS = frozenset(Input)
+
+
+class State(str, Enum):
+    """What the supervisor is letting the car do."""
+
+    DISARMED = "disarmed"  # not driving, at rest
+    ARMED = "armed"  # the proposed command (or the fallback) drives, within limits
+    STOPPING = "stopping"  # a stop reason holds: decelerating to zero
+    ESTOP = "estop"  # the e-stop latched: decelerating to zero or at rest
+
+
+class Reason(str, Enum):
+    """Why the output is not the proposed command (besides limits)."""
+
+    IMU_STALE = "imu_stale"
+    LOCALIZATION_STALE = "localization_stale"
+    LOCALIZATION_LOST = "localization_lost"
+    LIDAR_STALE = "lidar_stale"
+    VESC_STALE = "vesc_stale"
+    VESC_FAULT = "vesc_fault"
+    DEADMAN_RELEASED = "deadman_released"
+    ESTOP = "estop"
+    SHUTDOWN = "shutdown"
+    NO_COMMAND = "no_command"
+    # A non-finite proposed command; with a finite fallback the car keeps driving on it.
+    NONFINITE_COMMAND = "nonfinite_command"
+
+
+_STALE_REASON = {
+    Input.IMU: Reason.IMU_STALE,
+    Input.LOCALIZATION: Reason.LOCALIZATION_STALE,
+    Input.LIDAR: Reason.LIDAR_STALE,
+    Input.VESC: Reason.VESC_STALE,
+}
+_REASON_ORDER = {r: i for i, r in enumerate(Reason)}
+
+
+class Limit(str, Enum):
+    """A limit that changed the command this step."""
+
+    SPEED = "speed"
+    CURVATURE = "curvature"
+    ACCEL = "accel"
+    DECEL = "decel"
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorInputs:
+    """The newest input of each kind, as host receive times (None: never received)."""
+
+    imu_t_ns: int | None = None
+    pose_t_ns: int | None = None
+    scan_t_ns: int | None = None
+    odometry_t_ns: int | None = None
+    joystick: JoystickState | None = None  # None: no joystick connected (deadman not held)
+    vesc_fault: int = 0  # the VESC's fault code from the newest telemetry, 0 = none
+    localization_lost: bool = False  # the localizer or the planner says the pose is unusable
+    shutdown: bool = False  # SIGINT/SIGTERM arrived
+
+    @classmethod
+    def from_samples(
+        cls,
+        *,
+        imu: ImuSample | None = None,
+        pose: Pose | None = None,
+        scan: Scan | None = None,
+        odometry: Odometry | None = None,
+        joystick: JoystickState | None = None,
+        localization_lost: bool = False,
+        shutdown: bool = False,
+    ) -> SupervisorInputs:
+        """The inputs from the newest samples (the runtime's state holds exactly these)."""
+        return cls(
+            imu_t_ns=None if imu is None else imu.t_host_ns,
+            pose_t_ns=None if pose is None else pose.t_host_ns,
+            scan_t_ns=None if scan is None else scan.t_host_ns,
+            odometry_t_ns=None if odometry is None else odometry.t_host_ns,
+            joystick=joystick,
+            vesc_fault=0 if odometry is None else odometry.fault,
+            localization_lost=localization_lost,
+            shutdown=shutdown,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorOutput:
+    """One step's decision. ``command`` is always finite and within the car's limits."""
+
+    command: Command
+    state: State
+    reasons: tuple[Reason, ...] = ()  # in `Reason` order; empty when driving as proposed
+    limits: tuple[Limit, ...] = ()  # the limits that changed the command this step
+    autonomous: bool = False  # the proposed command (or the fallback) is driving the car
+    brake: bool = False  # stopped for a reason: hold the motor with the brake current
+
+    @property
+    def stopped(self) -> bool:
+        """The commanded speed is zero."""
+        return self.command.speed == 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorCounters:
+    """Event counts since the supervisor was made (for the status line and the record)."""
+
+    steps: int = 0
+    nonfinite_commands: int = 0  # proposed commands with NaN or inf
+    fallbacks: int = 0  # steps driven on the fallback instead
+    stops: int = 0  # ARMED -> not armed transitions
+    estops: int = 0  # e-stop latches
+
+
+class Supervisor:
+    """Limits, staleness, deadman, e-stop and shutdown between the controller and the VESC."""
+
+    def __init__(
+        self,
+        config: SupervisorConfig,
+        car: CarConfig,
+        monitored: Iterable[Input] = ALL_INPUTS,
+    ) -> None:
+        self.config = config
+        self.car = car
+        self.monitored = frozenset(monitored)
+        self._max_age_ns = {
+            Input.IMU: round(config.imu_max_age * _NS_PER_S),
+            Input.LOCALIZATION: round(config.localization_max_age * _NS_PER_S),
+            Input.LIDAR: round(config.lidar_max_age * _NS_PER_S),
+            Input.VESC: round(config.vesc_max_age * _NS_PER_S),
+        }
+        self.speed_range = _speed_range(car)
+        self.curvature_range = _curvature_range(car)
+        self._last = SupervisorOutput(Command(0.0, 0.0), State.DISARMED, brake=True)
+        self._last_now_ns: int | None = None
+        self._estop = False
+        self._estop_release_ready = False
+        self._shutdown = False
+        self._counts = dict.fromkeys(SupervisorCounters.__dataclass_fields__, 0)
+
+    @property
+    def last_output(self) -> SupervisorOutput:
+        """The output of the latest step (at rest and disarmed before the first)."""
+        return self._last
+
+    @property
+    def counters(self) -> SupervisorCounters:
+        return SupervisorCounters(**self._counts)
+
+    @property
+    def estop_latched(self) -> bool:
+        return self._estop
+
+    def reset(self) -> None:
+        """Release a latched e-stop (an operator's explicit action). Shutdown stays latched."""
+        self._estop = False
+        self._estop_release_ready = False
+
+    def step(
+        self,
+        inputs: SupervisorInputs,
+        proposed: Command | None,
+        now_ns: int,
+        fallback: Command | None = None,
+    ) -> SupervisorOutput:
+        """Decide this step's command from the proposed one; ``now_ns`` is host monotonic."""
+        dt = self._advance_clock(now_ns)
+        self._update_latches(inputs)
+        counts = self._counts
+        counts["steps"] += 1
+        reasons = self._stop_reasons(inputs, now_ns)
+
+        target: Command | None = None
+        used_fallback = False
+        if proposed is None:
+            reasons.add(Reason.NO_COMMAND)
+        elif _finite(proposed):
+            target = proposed
+        else:
+            reasons.add(Reason.NONFINITE_COMMAND)
+            counts["nonfinite_commands"] += 1
+            if fallback is not None and _finite(fallback):
+                target, used_fallback = fallback, True
+            else:
+                reasons.add(Reason.NO_COMMAND)
+
+        stopping = target is None or any(r is not Reason.NONFINITE_COMMAND for r in reasons)
+        last = self._last.command
+        limits: list[Limit] = []
+        if stopping or target is None:
+            goal_speed, curvature = 0.0, last.curvature
+        else:
+            goal_speed = _clip(target.speed, self.speed_range, Limit.SPEED, limits)
+            curvature = _clip(target.curvature, self.curvature_range, Limit.CURVATURE, limits)
+            counts["fallbacks"] += used_fallback
+        speed = _ramp(last.speed, goal_speed, dt, self.car.max_accel, self.car.max_decel, limits)
+
+        if self._estop:
+            state = State.ESTOP
+        elif stopping:
+            state = State.DISARMED if speed == 0.0 else State.STOPPING
+        else:
+            state = State.ARMED
+        if self._last.state is State.ARMED and state is not State.ARMED:
+            counts["stops"] += 1
+        self._last = SupervisorOutput(
+            command=Command(speed, curvature),
+            state=state,
+            reasons=tuple(sorted(reasons, key=_REASON_ORDER.__getitem__)),
+            limits=tuple(limits),
+            autonomous=state is State.ARMED,
+            brake=state is not State.ARMED and speed == 0.0,
+        )
+        return self._last
+
+    def _advance_clock(self, now_ns: int) -> float:
+        last = self._last_now_ns
+        if last is None or now_ns <= last:
+            self._last_now_ns = now_ns if last is None else last
+            return 0.0  # first step, or a clock that did not move forward: no ramp room
+        self._last_now_ns = now_ns
+        dt = (now_ns - last) / _NS_PER_S
+        return min(dt, MAX_STEP_DT) if math.isfinite(dt) else 0.0
+
+    def _update_latches(self, inputs: SupervisorInputs) -> None:
+        if inputs.shutdown:
+            self._shutdown = True
+        js = inputs.joystick
+        deadman = js is not None and js.deadman
+        if js is not None and js.estop:
+            if not self._estop:
+                self._counts["estops"] += 1
+            self._estop = True
+            self._estop_release_ready = False
+        elif self._estop:
+            if not deadman:
+                self._estop_release_ready = True  # e-stop and deadman both released
+            elif self._estop_release_ready:
+                self.reset()  # a fresh deadman press after the release
+
+    def _stop_reasons(self, inputs: SupervisorInputs, now_ns: int) -> set[Reason]:
+        reasons: set[Reason] = set()
+        if self._shutdown:
+            reasons.add(Reason.SHUTDOWN)
+        if self._estop:
+            reasons.add(Reason.ESTOP)
+        times = {
+            Input.IMU: inputs.imu_t_ns,
+            Input.LOCALIZATION: inputs.pose_t_ns,
+            Input.LIDAR: inputs.scan_t_ns,
+            Input.VESC: inputs.odometry_t_ns,
+        }
+        for which in self.monitored:
+            t = times[which]
+            limit = self._max_age_ns[which]
+            # A stamp from the future by more than the age is a clock bug, not freshness.
+            if t is None or not -limit <= now_ns - t <= limit:
+                reasons.add(_STALE_REASON[which])
+        if Input.LOCALIZATION in self.monitored and inputs.localization_lost:
+            reasons.add(Reason.LOCALIZATION_LOST)
+        if Input.VESC in self.monitored and inputs.vesc_fault != 0:
+            reasons.add(Reason.VESC_FAULT)
+        js = inputs.joystick
+        if self.config.require_deadman and not (js is not None and js.deadman):
+            reasons.add(Reason.DEADMAN_RELEASED)
+        return reasons
+
+
+def _finite(cmd: Command) -> bool:
+    return math.isfinite(cmd.speed) and math.isfinite(cmd.curvature)
+
+
+def _clip(value: float, bounds: tuple[float, float], limit: Limit, limits: list[Limit]) -> float:
+    lo, hi = bounds
+    if value < lo or value > hi:
+        limits.append(limit)
+        return min(max(value, lo), hi)
+    return value
+
+
+def _ramp(
+    v0: float, v1: float, dt: float, accel: float, decel: float, limits: list[Limit]
+) -> float:
+    """v1 reached from v0 within ``dt`` at the given magnitude rates; reversals stop at 0."""
+    if (v0 > 0.0 and v1 < 0.0) or (v0 < 0.0 and v1 > 0.0):
+        v1 = 0.0
+    if abs(v1) > abs(v0):
+        room = accel * dt
+        if abs(v1) - abs(v0) > room:
+            limits.append(Limit.ACCEL)
+            return v0 + math.copysign(room, v1)
+        return v1
+    room = decel * dt
+    if abs(v0) - abs(v1) > room:
+        limits.append(Limit.DECEL)
+        return v0 - math.copysign(room, v0)
+    return v1
+
+
+def _speed_range(car: CarConfig) -> tuple[float, float]:
+    """Speeds allowed by ``max_speed`` and by what the VESC's ERPM limit can express."""
+    a = (-car.erpm_limit - car.speed_to_erpm_offset) / car.speed_to_erpm_gain
+    b = (car.erpm_limit - car.speed_to_erpm_offset) / car.speed_to_erpm_gain
+    lo, hi = min(a, b), max(a, b)
+    return max(-car.max_speed, min(lo, 0.0)), min(car.max_speed, max(hi, 0.0))
+
+
+def _curvature_range(car: CarConfig) -> tuple[float, float]:
+    """Curvatures allowed by ``max_curvature`` and by what the servo clamp can steer."""
+    gain, offset = car.steering_angle_to_servo_gain, car.steering_angle_to_servo_offset
+    a = (car.servo_min - offset) / gain
+    b = (car.servo_max - offset) / gain
+    lo = max(min(a, b), -_MAX_STEERING_ANGLE)
+    hi = min(max(a, b), _MAX_STEERING_ANGLE)
+    c_lo = min(math.tan(lo) / car.wheelbase, 0.0)
+    c_hi = max(math.tan(hi) / car.wheelbase, 0.0)
+    return max(-car.max_curvature, c_lo), min(car.max_curvature, c_hi)
