@@ -1,7 +1,8 @@
 # The real car: UT Automata (1/10 scale, VN-100 + Hokuyo UST-10LX + VESC), current era.
 # Copy to /etc/automata/car.yaml and edit there. Check with:
 #   automata check-config /etc/automata/car.yaml
-# Relative paths resolve against this file's directory. Units: m, s, m/s, 1/m, rad.
+# Relative paths resolve against this file's directory: in a copy, make route.file and
+# controller.model absolute. Units: m, s, m/s, 1/m, rad.
 
 imu:
   port: /dev/vn100          # udev symlink (systemd/): stable across USB re-enumeration

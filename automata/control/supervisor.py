@@ -30,8 +30,9 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import Enum
+from typing import Literal
 
-from automata.config import CarConfig, SupervisorConfig
+from automata.config import CarConfig, Config, SupervisorConfig
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 
 # A late step must not license a speed jump: while no command was sent the car did not
@@ -54,6 +55,23 @@ class Input(str, Enum):
 
 
 ALL_INPUTS = frozenset(Input)
+
+
+def monitored_inputs(cfg: Config, mode: Literal["run", "collect"]) -> frozenset[Input]:
+    """The inputs whose staleness stops the car in a mode.
+
+    ``run`` watches all four; ``collect`` (teleop) needs no map pose or scans, only the IMU and
+    the VESC that the training labels come from. A device configured ``required: false`` is
+    not watched: the operator said the car runs without it.
+    """
+    wanted = ALL_INPUTS if mode == "run" else frozenset({Input.IMU, Input.VESC})
+    required = {
+        Input.IMU: cfg.imu.required,
+        Input.LOCALIZATION: cfg.localization.required,
+        Input.LIDAR: cfg.lidar.required,
+        Input.VESC: cfg.vesc.required,
+    }
+    return frozenset(i for i in wanted if required[i])
 
 
 class State(str, Enum):

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from automata import config
 from automata.config import CarConfig, SupervisorConfig
 from automata.control.supervisor import (
     MAX_STEP_DT,
@@ -16,6 +17,7 @@ from automata.control.supervisor import (
     State,
     Supervisor,
     SupervisorInputs,
+    monitored_inputs,
 )
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 
@@ -448,3 +450,12 @@ def test_counts_steps_and_stops() -> None:
     counters = sup.counters
     assert counters.steps == 11
     assert counters.stops == 1
+
+
+def test_monitored_inputs_by_mode_and_required_devices() -> None:
+    cfg = config.from_dict({})
+    assert monitored_inputs(cfg, "run") == frozenset(Input)
+    assert monitored_inputs(cfg, "collect") == {Input.IMU, Input.VESC}
+    no_lidar = config.from_dict({"lidar": {"required": False}, "imu": {"required": False}})
+    assert monitored_inputs(no_lidar, "run") == {Input.LOCALIZATION, Input.VESC}
+    assert monitored_inputs(no_lidar, "collect") == {Input.VESC}
