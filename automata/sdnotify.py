@@ -63,7 +63,9 @@ class Notifier:
     """Sends state changes to the service manager; inert when there is none.
 
     Use :meth:`from_environ` in the process systemd started, and :meth:`close` (or ``with``)
-    when done. Every send returns True when the datagram left, False otherwise.
+    when done. Every send returns True when the datagram left, False otherwise. With a
+    watchdog, call :meth:`watchdog` every :attr:`watchdog_interval` seconds, and only while
+    the control loop keeps its schedule: pinging from a loop that is stuck defeats it.
     """
 
     __slots__ = ("_address", "_sock", "errors", "last_error", "sent", "watchdog_interval")

@@ -411,6 +411,8 @@ install_all() {
     say "== done"
     say "next: put the serial numbers into $RULES_PATH, reload udev, check $CONFIG, then"
     say "  systemctl start automata && journalctl -u automata -f"
+    # Never restarted from here: the car may be driving on the old version right now.
+    say "a running service keeps the old version until: systemctl restart automata"
 }
 
 uninstall_all() {
