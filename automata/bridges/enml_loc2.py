@@ -1,0 +1,119 @@
+"""Forward ENML's poses to the runtime: a ROS node that turns each
+``amrl_msgs/Localization2DMsg`` on the ``localization`` topic into one LOC2 datagram.
+
+Run it beside ENML on the car (ROS 1: ``python3 -m automata.bridges.enml_loc2``; ROS 2 is
+detected when ``rclpy`` is importable). ROS is imported only when the node runs, so the
+conversion is testable anywhere and the runtime never depends on ROS.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import logging
+import socket
+from collections.abc import Sequence
+from typing import Any
+
+from firmware_protocol import EncodeError
+from firmware_protocol import localization as loc2
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TOPIC = "localization"
+DEFAULT_TARGET = ("127.0.0.1", 5005)
+
+
+def stamp_seconds(stamp: Any) -> float:
+    if hasattr(stamp, "secs"):
+        return float(stamp.secs) + float(stamp.nsecs) * 1e-9
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def to_loc2(msg: Any, seq: int) -> bytes:
+    """The LOC2 datagram for one Localization2DMsg (header, pose {x, y, theta}, map)."""
+    pose = loc2.Pose2D(
+        seq=seq & 0xFFFF_FFFF,
+        stamp=stamp_seconds(msg.header.stamp),
+        x=float(msg.pose.x),
+        y=float(msg.pose.y),
+        theta=float(msg.pose.theta),
+        map_name=str(msg.map)[: loc2.MAX_MAP_NAME],
+    )
+    return loc2.encode(pose)
+
+
+class Forwarder:
+    """Counts and sends; the ROS callback calls ``forward`` for each message."""
+
+    def __init__(self, target: tuple[str, int]) -> None:
+        self.target = target
+        self.seq = 0
+        self.sent = 0
+        self.rejected = 0
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def forward(self, msg: Any) -> None:
+        try:
+            data = to_loc2(msg, self.seq)
+        except EncodeError as e:
+            # A diverged localizer can publish NaN; the runtime must see silence, not NaN.
+            self.rejected += 1
+            log.warning("pose not forwarded: %s", e)
+            return
+        self.seq += 1
+        try:
+            self._sock.sendto(data, self.target)
+            self.sent += 1
+        except OSError as e:
+            log.warning("cannot send to %s:%d: %s", *self.target, e)
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+def _run_ros1(topic: str, forwarder: Forwarder) -> None:
+    rospy = importlib.import_module("rospy")
+    msg_type = importlib.import_module("amrl_msgs.msg").Localization2DMsg
+    rospy.init_node("enml_loc2_bridge")
+    rospy.Subscriber(topic, msg_type, forwarder.forward, queue_size=1, tcp_nodelay=True)
+    rospy.spin()
+
+
+def _run_ros2(topic: str, forwarder: Forwarder) -> None:
+    rclpy = importlib.import_module("rclpy")
+    msg_type = importlib.import_module("amrl_msgs.msg").Localization2DMsg
+    rclpy.init()
+    node = rclpy.create_node("enml_loc2_bridge")
+    node.create_subscription(msg_type, topic, forwarder.forward, 1)
+    try:
+        rclpy.spin(node)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--topic", default=DEFAULT_TOPIC)
+    parser.add_argument("--host", default=DEFAULT_TARGET[0])
+    parser.add_argument("--port", type=int, default=DEFAULT_TARGET[1])
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO)
+    forwarder = Forwarder((args.host, args.port))
+    try:
+        if importlib.util.find_spec("rclpy") is not None:
+            _run_ros2(args.topic, forwarder)
+        elif importlib.util.find_spec("rospy") is not None:
+            _run_ros1(args.topic, forwarder)
+        else:
+            log.error("neither rospy (ROS 1) nor rclpy (ROS 2) is importable: source ROS first")
+            return 2
+    finally:
+        forwarder.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
