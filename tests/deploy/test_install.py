@@ -89,7 +89,8 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def venv_args(wheel: Path) -> list[str]:
-    return ["--from", str(wheel), "--no-deps", "--system-site-packages"]
+    # This interpreter, not whatever python3 is first on PATH: it is known to have venv.
+    return ["--from", str(wheel), "--python", sys.executable, "--no-deps", "--system-site-packages"]
 
 
 def snapshot(root: Path) -> dict[str, tuple[str, int, int, str]]:
