@@ -36,7 +36,7 @@ localization:
   required: true            # the route is followed in the map frame
 
 joystick:
-  device: /dev/input/js0    # the F710's receiver on the Linux joystick API
+  device: /dev/joystick     # the F710 receiver, by its stable udev name (systemd/99-automata.rules)
   throttle_axis: 1          # left stick vertical
   steering_axis: 3          # right stick horizontal
   invert_throttle: true     # the stick reads negative when pushed forward
