@@ -275,6 +275,14 @@ def shipped(name: str) -> Path:
     return SHIPPED_DIR / (name if name.endswith(".yaml") else f"{name}.yaml")
 
 
+def locate(name: str | Path) -> Path:
+    """A config path as given, or a shipped config when the name matches one and no file does."""
+    path = Path(name)
+    if not path.exists() and "/" not in str(name) and shipped(str(name)).is_file():
+        return shipped(str(name))
+    return path
+
+
 def load(path: str | Path, overrides: Mapping[str, object] | None = None) -> Config:
     """Read, validate and resolve a config file, then apply ``overrides`` (dotted keys)."""
     path = Path(path).expanduser()

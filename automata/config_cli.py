@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from automata import config
 
@@ -23,19 +22,11 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Print the resolved config as YAML; on a bad config print why, naming each key."""
-    path = _resolve(args.file)
     try:
-        cfg = config.load(path, config.overrides_from(args.overrides))
+        cfg = config.load(config.locate(args.file), config.overrides_from(args.overrides))
     except config.ConfigError as e:
         print(f"automata check-config: {e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     print(f"# resolved from {cfg.source}")
     print(config.to_yaml(cfg), end="")
     return 0
-
-
-def _resolve(name: str) -> str:
-    """A path as given, or a shipped config when the name matches one and no file does."""
-    if not Path(name).exists() and "/" not in name and config.shipped(name).is_file():
-        return str(config.shipped(name))
-    return name
