@@ -1,0 +1,116 @@
+"""A Hokuyo UST-10LX by ray casting wall segments: 1081 beams over 270 degrees.
+
+Beam i points at ``BEAM_ANGLES[i]`` = 2*pi*(i - 540)/1440 rad in the sensor frame,
+counter-clockwise positive, 0 straight ahead (as the real sensor's steps). The sensor sits
+``mount_x`` ahead of the rear axle, looking forward.
+
+The cast costs O(beams crossing each wall), not O(beams x walls): each wall is seen from the
+sensor under an interval of angles, only the beams inside that interval are intersected with
+it (flattened into one vectorised batch), and ``np.minimum.at`` keeps the nearest hit per
+beam. Ranges get Gaussian noise, are rounded to the sensor's millimetres, and are NaN where a
+beam hits nothing within ``max_range`` (the sensor's "no return").
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+N_BEAMS = 1081
+ANGLE_STEP = 2.0 * math.pi / 1440.0
+FIRST_ANGLE = -540 * ANGLE_STEP
+BEAM_ANGLES: npt.NDArray[np.float32] = ((np.arange(N_BEAMS) - 540) * ANGLE_STEP).astype(np.float32)
+BEAM_ANGLES.setflags(write=False)
+
+MIN_RANGE = 0.02  # m, the UST-10LX's DMIN
+MAX_RANGE = 30.0  # m, its DMAX
+_SPAN_SLACK = 1e-6  # of a beam step: a beam on a shared wall end is tested against both walls
+
+_BEAM_ANGLES_64 = (np.arange(N_BEAMS) - 540) * ANGLE_STEP
+
+
+class LidarSim:
+    """Ray caster over a fixed set of wall segments (M, 4): ax, ay, bx, by in the map frame."""
+
+    def __init__(
+        self,
+        walls: npt.ArrayLike,
+        rng: np.random.Generator,
+        mount_x: float = 0.2,
+        noise_sd: float = 0.01,
+        max_range: float = MAX_RANGE,
+        one_sided: bool = False,
+    ) -> None:
+        """``one_sided``: the walls are oriented with free space on their left and the sensor is
+        always in free space, so a wall seen from its right side is skipped (half the work)."""
+        w = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
+        self._a = w[:, :2].copy()
+        self._e = w[:, 2:] - w[:, :2]
+        self._rng = rng
+        self.mount_x = mount_x
+        self._noise_sd = noise_sd
+        self._max_range = max_range
+        self._one_sided = one_sided
+
+    def true_ranges(self, x: float, y: float, theta: float) -> npt.NDArray[np.float64]:
+        """Exact distance along each beam to the nearest wall (inf: none), base pose given."""
+        sx = x + self.mount_x * math.cos(theta)
+        sy = y + self.mount_x * math.sin(theta)
+        out = np.full(N_BEAMS, np.inf)
+        if len(self._a) == 0:
+            return out
+        ax = self._a[:, 0] - sx
+        ay = self._a[:, 1] - sy
+        ex, ey = self._e[:, 0], self._e[:, 1]
+        if self._one_sided:
+            facing = np.flatnonzero(ax * ey - ay * ex > 0.0)  # sensor left of a->b
+            ax, ay, ex, ey = ax[facing], ay[facing], ex[facing], ey[facing]
+        ang_a = np.arctan2(ay, ax) - theta
+        ang_b = np.arctan2(ay + ey, ax + ex) - theta
+        ang_a = (ang_a + math.pi) % (2.0 * math.pi) - math.pi
+        sweep = (ang_b - ang_a + math.pi) % (2.0 * math.pi) - math.pi  # < pi: a wall, not a ring
+        lo = np.where(sweep >= 0.0, ang_a, ang_a + sweep)
+        hi = lo + np.abs(sweep)
+        # lo is in [-2pi, pi); the interval may also reappear one turn up or down.
+        segs = []
+        firsts = []
+        counts = []
+        for shift in (-2.0 * math.pi, 0.0, 2.0 * math.pi):
+            i0 = np.ceil((lo + shift - FIRST_ANGLE) / ANGLE_STEP - _SPAN_SLACK)
+            i1 = np.floor((hi + shift - FIRST_ANGLE) / ANGLE_STEP + _SPAN_SLACK)
+            i0 = np.maximum(i0, 0.0).astype(np.intp)
+            i1 = np.minimum(i1, N_BEAMS - 1.0).astype(np.intp)
+            n = i1 - i0 + 1
+            hit = np.flatnonzero(n > 0)
+            segs.append(hit)
+            firsts.append(i0[hit])
+            counts.append(n[hit])
+        seg = np.concatenate(segs)
+        count = np.concatenate(counts)
+        total = int(count.sum())
+        if total == 0:
+            return out
+        first = np.concatenate(firsts)
+        starts = np.cumsum(count) - count
+        pair_seg = np.repeat(seg, count)
+        beam = np.repeat(first - starts, count) + np.arange(total)
+        phi = _BEAM_ANGLES_64[beam] + theta
+        dx, dy = np.cos(phi), np.sin(phi)
+        pex, pey = ex[pair_seg], ey[pair_seg]
+        pax, pay = ax[pair_seg], ay[pair_seg]
+        denom = dx * pey - dy * pex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = (pax * pey - pay * pex) / denom
+            t = (pax * dy - pay * dx) / denom
+        ok = (r > 0.0) & (t >= -1e-9) & (t <= 1.0 + 1e-9) & np.isfinite(r)
+        np.minimum.at(out, beam[ok], r[ok])
+        return out
+
+    def ranges(self, x: float, y: float, theta: float) -> npt.NDArray[np.float32]:
+        """What the sensor reports: noisy, in whole millimetres, NaN for no return."""
+        true = self.true_ranges(x, y, theta)
+        noisy = np.round(true + self._noise_sd * self._rng.standard_normal(N_BEAMS), 3)
+        noisy[(true > self._max_range) | (noisy < MIN_RANGE)] = np.nan
+        return noisy.astype(np.float32)
