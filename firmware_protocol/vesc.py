@@ -18,7 +18,7 @@ import operator
 import re
 import struct
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import lru_cache, partial
 from typing import Any, Literal, TypeAlias
 
@@ -478,9 +478,6 @@ _ADDITIONS: tuple[tuple[Firmware, tuple[str, ...]], ...] = (
     ((5, 3), ("status",)),
 )
 
-_FIELD_NAMES = tuple(f.name for f in fields(Values))
-_TEMP_MOS = _FIELD_NAMES.index("temp_mos")
-
 
 @dataclass(frozen=True, slots=True)
 class _ValuesLayout:
@@ -488,41 +485,18 @@ class _ValuesLayout:
     order: tuple[str, ...]  # wire order, as _PRE_3_7
     scales: tuple[int, ...]
     body: struct.Struct  # everything after the id byte
-    # Decoding divides the fixed-point items, pools (raw..., scaled..., None, temp_mos) and
-    # picks Values' arguments from the pool in field order: C loops, not Python ones.
-    fixed_point: Callable[[tuple[int, ...]], tuple[int, ...]]
-    divisors: tuple[int, ...]
-    pick: Callable[[tuple[object, ...]], tuple[object, ...]]
-    pick_mos: Callable[[tuple[float, ...]], tuple[float, ...]] | None
     required: tuple[str, ...]
     mos_count: int
 
     @classmethod
     def build(cls, floor: Firmware, order: tuple[str, ...]) -> _ValuesLayout:
-        n = len(order)
-        scales = tuple(_WIRE[name][1] for name in order)
-        fixed = [i for i, scale in enumerate(scales) if scale != 1]
-        scaled_at = {i: k for k, i in enumerate(fixed)}
-        none, mos_slot = n + len(fixed), n + len(fixed) + 1
-        where: dict[str, int] = {}
-        mos = []
-        for i, name in enumerate(order):
-            if name == "temp_mos":
-                mos.append(scaled_at[i])
-                where[name] = mos_slot
-            else:
-                where[name] = i if scales[i] == 1 else n + scaled_at[i]
         return cls(
             floor,
             order,
-            scales,
+            tuple(_WIRE[name][1] for name in order),
             struct.Struct(">" + "".join(_WIRE[name][0] for name in order)),
-            operator.itemgetter(*fixed),
-            tuple(scales[i] for i in fixed),
-            operator.itemgetter(*(where.get(name, none) for name in _FIELD_NAMES)),
-            operator.itemgetter(*mos) if mos else None,
-            tuple(sorted(where)),
-            len(mos),
+            tuple(sorted(set(order))),
+            order.count("temp_mos"),
         )
 
 
@@ -539,12 +513,20 @@ def _values_layout(firmware: Firmware) -> _ValuesLayout:
     return _ValuesLayout.build(floor, order)
 
 
+class _ValuesFill(Values):
+    """A Values under construction: plain slot stores instead of the frozen __setattr__.
+
+    A reply has 23 fields and the frozen path costs ~0.1 us each, half the decode budget.
+    Both classes share one slot layout, so the filled object becomes a plain Values by
+    ``__class__`` assignment. Range checks are skipped: the wire types bound every value.
+    """
+
+    __slots__ = ()
+    __setattr__ = object.__setattr__
+    __delattr__ = object.__delattr__
+
+
 _new = object.__new__
-_truediv = operator.truediv
-# The slot descriptors store a field directly: a decoded reply is built without the frozen
-# __setattr__ detour and without Values' range checks (the wire types already bound them).
-# It is what object.__setattr__ does, minus the per-call lookup: twice as fast.
-_SLOT_SETTERS = tuple(getattr(Values, name).__set__ for name in _FIELD_NAMES)
 
 
 def _decode_values(layout: _ValuesLayout, payload: bytes) -> Values:
@@ -554,13 +536,55 @@ def _decode_values(layout: _ValuesLayout, payload: bytes) -> Values:
         raise FramingError(
             f"GET_VALUES reply has {len(payload)} bytes; the firmware {fw} layout needs {need}"
         )
-    raw = layout.body.unpack_from(payload, 1)
-    scaled = tuple(map(_truediv, layout.fixed_point(raw), layout.divisors))
-    mos = None if layout.pick_mos is None else layout.pick_mos(scaled)
-    args = layout.pick((*raw, *scaled, None, mos))
-    out = _new(Values)
-    for store, value in zip(_SLOT_SETTERS, args, strict=True):
-        store(out, value)
+    r = layout.body.unpack_from(payload, 1)
+    # Indices and divisors restate _PRE_3_7 / _BASE_3_7 / _ADDITIONS and _WIRE, spelled out
+    # because a loop over those tables is three times slower; the round-trip tests over
+    # every layout hold the two together.
+    v: Any = _new(_ValuesFill)
+    if layout.firmware_floor < (3, 7):
+        v.temp_mos = (r[0] / 10, r[1] / 10, r[2] / 10, r[3] / 10, r[4] / 10, r[5] / 10)
+        v.temp_pcb = r[6] / 10
+        v.avg_motor_current = r[7] / 100
+        v.avg_input_current = r[8] / 100
+        v.duty = r[9] / 1000
+        v.rpm = r[10]
+        v.v_in = r[11] / 10
+        v.amp_hours = r[12] / 10_000
+        v.amp_hours_charged = r[13] / 10_000
+        v.watt_hours = r[14] / 10_000
+        v.watt_hours_charged = r[15] / 10_000
+        v.tachometer = r[16]
+        v.tachometer_abs = r[17]
+        v.fault = r[18]
+        v.temp_fet = v.temp_motor = v.avg_id = v.avg_iq = v.pid_pos = v.controller_id = None
+        v.avg_vd = v.avg_vq = v.status = None
+    else:
+        n = len(r)
+        v.temp_fet = r[0] / 10
+        v.temp_motor = r[1] / 10
+        v.avg_motor_current = r[2] / 100
+        v.avg_input_current = r[3] / 100
+        v.avg_id = r[4] / 100
+        v.avg_iq = r[5] / 100
+        v.duty = r[6] / 1000
+        v.rpm = r[7]
+        v.v_in = r[8] / 10
+        v.amp_hours = r[9] / 10_000
+        v.amp_hours_charged = r[10] / 10_000
+        v.watt_hours = r[11] / 10_000
+        v.watt_hours_charged = r[12] / 10_000
+        v.tachometer = r[13]
+        v.tachometer_abs = r[14]
+        v.fault = r[15]
+        v.pid_pos = r[16] / 1_000_000 if n > 16 else None  # 3.34
+        v.controller_id = r[17] if n > 17 else None  # 3.40
+        v.temp_mos = (r[18] / 10, r[19] / 10, r[20] / 10) if n > 18 else None  # 3.48
+        v.avg_vd = r[21] / 1000 if n > 21 else None  # 3.60
+        v.avg_vq = r[22] / 1000 if n > 21 else None
+        v.status = r[23] if n > 23 else None  # 5.03
+        v.temp_pcb = None
+    v.__class__ = Values
+    out: Values = v
     return out
 
 
@@ -946,6 +970,17 @@ class Decoder:
         """Every complete message in what has arrived so far, oldest first."""
         out: list[Message] = []
         buf = self._buffer
+        if not buf:
+            # Nothing pending: scan the caller's bytes in place and keep only the tail, which
+            # is less than one frame (so within the cap) whatever the size of ``data``.
+            view = memoryview(data)
+            try:
+                used = self._scan(view, out, final=False)
+            finally:
+                view.release()
+            if used < len(data):
+                buf.append(data[used:])
+            return out
         room = buf.cap - len(buf)
         if len(data) <= room:
             self.stats.dropped_bytes += buf.append(data)

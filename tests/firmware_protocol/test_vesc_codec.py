@@ -636,7 +636,7 @@ def test_messages_are_frozen_and_slotted() -> None:
         msg.erpm = 2  # type: ignore[misc]
     assert not hasattr(msg, "__dict__")
     decoded = decode_frame(ref_frame(values_5_03_payload()))
-    assert isinstance(decoded, Values)
+    assert type(decoded) is Values
     with pytest.raises(dataclasses.FrozenInstanceError):
         decoded.rpm = 1  # type: ignore[misc]
     assert not hasattr(decoded, "__dict__")

@@ -362,6 +362,15 @@ def test_buffer_cap_is_honoured_and_no_frame_is_lost_to_it(cap: int) -> None:
     assert len(data) > 4 * cap
     assert decoder.feed(data) == many
     assert decoder.buffered == 0
+    # The same with a partial frame already pending, so the big feed goes through the buffer.
+    head = encode(FwVersion(6, 0))
+    assert decoder.feed(head[:5]) == []
+    assert decoder.feed(head[5:] + data) == [FwVersion(6, 0), *many]
+    assert decoder.buffered == 0
+    # A flood whose every piece ends inside a false start keeps the buffer in use throughout.
+    for _ in range(20):
+        assert decoder.feed(b"\x55" * 997 + b"\x03\x02") == []
+        assert 0 < decoder.buffered <= cap
 
 
 def test_cap_below_one_frame_is_refused() -> None:
