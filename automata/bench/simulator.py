@@ -294,11 +294,12 @@ class Simulator:
         )
 
     def odometry(self) -> Odometry:
-        """VESC telemetry now. ERPM = gain * wheel speed + offset (the odometry's inverse)."""
+        """VESC telemetry now. ERPM = gain * wheel speed + offset (the odometry's inverse), 0 at rest."""
         cc = self._car_config
         s = self.state
         w = s.wheel_speed
-        erpm = cc.speed_to_erpm_gain * w + cc.speed_to_erpm_offset
+        # A wheel at rest reads 0 ERPM (not the offset), as the real VESC's does.
+        erpm = 0.0 if w == 0.0 else cc.speed_to_erpm_gain * w + cc.speed_to_erpm_offset
         current = self.config.amps_per_accel * s.drive_accel
         return Odometry(
             t_host_ns=self._now_ns,
