@@ -1,0 +1,128 @@
+"""The model card: what a model was trained on, how, how well, and that its export is exact.
+
+Written next to the model as ``NAME.card.json`` (for tools) and ``NAME.card.md`` (for people),
+from the same dictionary.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+
+def card_paths(model_path: Path) -> tuple[Path, Path]:
+    return (
+        model_path.with_name(model_path.stem + ".card.json"),
+        model_path.with_name(model_path.stem + ".card.md"),
+    )
+
+
+def write_card(model_path: Path, card: dict[str, Any]) -> tuple[Path, Path]:
+    json_path, md_path = card_paths(model_path)
+    json_path.write_text(json.dumps(card, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    md_path.write_text(render_markdown(card), encoding="utf-8")
+    return json_path, md_path
+
+
+def _cell(text: object) -> str:
+    return str(text).replace("|", "\\|")  # a bare | would end the table cell
+
+
+def _rmse_rows(table: dict[str, dict[str, float]]) -> list[str]:
+    rows = ["| model | speed RMSE (m/s) | curvature RMSE (1/m) |", "|---|---:|---:|"]
+    rows += [f"| {k} | {v['speed']:.4f} | {v['curvature']:.4f} |" for k, v in table.items()]
+    return rows
+
+
+def render_markdown(card: dict[str, Any]) -> str:
+    model, data, training, export = card["model"], card["data"], card["training"], card["export"]
+    stop = "stopped early" if training["stopped_early"] else "all epochs"
+    lines = [
+        f"# IKD model card: {model['file']}",
+        "",
+        f"- kind: **{model['kind']}**; created {card['created']} by automata "
+        f"{card['package_version']} (torch {training.get('torch_version', '?')})",
+        f"- inputs: {', '.join(model['inputs'])}; output: {model['output']} (raw SI units; "
+        "normalisation inside the graph)",
+        f"- ONNX opset {export['opset']}, sha256 `{model['sha256']}`",
+        "",
+        "## Data",
+        "",
+        f"- content hash `{data['content_hash']}`",
+        f"- {data['samples']} samples ({data['train_samples']} training, {data['val_samples']} "
+        f"validation, split by {data['config']['block_s']} s blocks) from {data['candidates']} "
+        "commands",
+        f"- latency shift {data['config']['latency_s']} s; |v_r| >= {data['config']['min_speed']}"
+        " m/s",
+        "",
+        "| source | sha256 | bytes |",
+        "|---|---|---:|",
+        *(f"| {_cell(s['path'])} | `{s['sha256'][:16]}` | {s['size']} |" for s in data["sources"]),
+        "",
+        "Dropped samples, by the first rule each failed:",
+        "",
+        "| rule | dropped | meaning |",
+        "|---|---:|---|",
+        *(f"| {k} | {n} | {_cell(data['rules'][k])} |" for k, n in data["dropped"].items()),
+        "",
+        "## Training",
+        "",
+        f"- {training['epochs_run']} epochs ({stop}), best at epoch {training['best_epoch']}, "
+        f"{training['seconds']:.1f} s",
+        "- " + ", ".join(f"{k} {v}" for k, v in training["config"].items()),
+        "",
+        "## Validation",
+        "",
+        *_rmse_rows(card["metrics"]["validation_rmse"]),
+        "",
+        "## Export",
+        "",
+        f"- onnxruntime vs torch on {export['parity_samples']} validation samples: max abs "
+        f"difference {export['parity_max_abs']:.3g} (batch-1 graph)"
+        + (
+            f", {export['parity_dynamic_max_abs']:.3g} (dynamic batch, `{export['dynamic_file']}`)"
+            if export.get("dynamic_file")
+            else ""
+        )
+        + f"; tolerance {export['parity_tolerance']}",
+        "",
+        "Metadata:",
+        "",
+        *(f"- `{k}`: {v}" for k, v in model["metadata"].items()),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def build_card(
+    *,
+    model_path: Path,
+    model_sha256: str,
+    kind: str,
+    metadata: dict[str, str],
+    inputs: list[str],
+    output: str,
+    data: dict[str, Any],
+    training: dict[str, Any],
+    validation_rmse: dict[str, dict[str, float]],
+    export: dict[str, Any],
+) -> dict[str, Any]:
+    """The card's dictionary (what ``write_card`` renders), from the pieces of a run."""
+    return {
+        "card_version": "1",
+        "created": metadata.get("automata.created", ""),
+        "package_version": metadata.get("automata.package_version", ""),
+        "model": {
+            "file": model_path.name,
+            "sha256": model_sha256,
+            "kind": kind,
+            "inputs": inputs,
+            "output": output,
+            "metadata": metadata,
+        },
+        "data": data,
+        "training": training,
+        "metrics": {"validation_rmse": validation_rmse},
+        "export": export,
+    }

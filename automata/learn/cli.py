@@ -1,0 +1,287 @@
+"""`automata train`, `automata export`, `automata evaluate-model`: the training box's commands.
+
+Imported by ``automata.cli`` when one of these commands runs. torch is imported only inside
+the run paths that need it (``evaluate-model`` runs on onnxruntime alone).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from automata.learn.dataset import DatasetConfig
+from automata.learn.errors import LearnError
+
+log = logging.getLogger(__name__)
+
+_KINDS = ("learned", "ablation")
+
+
+def configure(parser: argparse.ArgumentParser, name: str) -> None:
+    """Add the arguments of ``name`` ("train", "export" or "evaluate-model")."""
+    parser.set_defaults(_learn_command=name)
+    if name == "train":
+        parser.add_argument(
+            "--data",
+            nargs="+",
+            required=True,
+            metavar="REC",
+            type=Path,
+            help="MCAP recordings of joystick driving (automata collect)",
+        )
+        parser.add_argument(
+            "--kind",
+            choices=_KINDS,
+            default="learned",
+            help="the model to export (the other is trained for comparison)",
+        )
+        parser.add_argument(
+            "--out",
+            required=True,
+            type=Path,
+            metavar="models/NAME.onnx",
+            help="the model file; checkpoint, card and plot go next to it",
+        )
+        _dataset_options(parser)
+        d = _train_defaults()
+        parser.add_argument("--epochs", type=int, default=d.max_epochs)
+        parser.add_argument(
+            "--patience",
+            type=int,
+            default=d.patience,
+            help="early stopping: epochs without a better validation loss",
+        )
+        parser.add_argument("--seed", type=int, default=d.seed)
+        parser.add_argument(
+            "--h-speed", type=float, default=d.h_speed, help="loss weight of the speed error"
+        )
+        parser.add_argument(
+            "--h-curvature",
+            type=float,
+            default=d.h_curvature,
+            help="loss weight of the curvature error",
+        )
+        parser.add_argument("--threads", type=int, default=0, help="torch threads (0: all cores)")
+        parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+        parser.add_argument(
+            "--no-dynamic",
+            action="store_true",
+            help="skip the dynamic-batch twin NAME.dynamic.onnx",
+        )
+    elif name == "export":
+        parser.add_argument("checkpoint", type=Path, help="NAME.pt written by automata train")
+        parser.add_argument("--out", required=True, type=Path, metavar="models/NAME.onnx")
+        parser.add_argument(
+            "--no-dynamic",
+            action="store_true",
+            help="skip the dynamic-batch twin NAME.dynamic.onnx",
+        )
+    elif name == "evaluate-model":
+        parser.add_argument("model", type=Path, help="an exported IKD model (.onnx)")
+        parser.add_argument(
+            "--data",
+            nargs="+",
+            required=True,
+            metavar="REC",
+            type=Path,
+            help="held-out recordings: every usable sample is evaluated",
+        )
+        _dataset_options(parser)
+        parser.add_argument("--json", action="store_true", help="print one JSON object")
+    else:
+        raise ValueError(f"automata.learn.cli has no command {name!r}")
+
+
+def _train_defaults() -> Any:
+    # TrainConfig lives with torch; its defaults are restated here so that building the
+    # parser does not import torch. A test keeps the two in step.
+    return argparse.Namespace(max_epochs=50, patience=10, seed=0, h_speed=1.0, h_curvature=1.0)
+
+
+def _dataset_options(parser: argparse.ArgumentParser) -> None:
+    d = DatasetConfig()
+    parser.add_argument(
+        "--latency",
+        type=float,
+        default=d.latency_s,
+        metavar="S",
+        help="system latency the measured motion is shifted by",
+    )
+    parser.add_argument(
+        "--min-speed",
+        type=float,
+        default=d.min_speed,
+        metavar="M/S",
+        help="drop samples with |v_r| below this",
+    )
+    parser.add_argument(
+        "--block",
+        type=float,
+        default=d.block_s,
+        metavar="S",
+        help="length of the train/validation split blocks",
+    )
+    parser.add_argument("--val-fraction", type=float, default=d.val_fraction)
+
+
+def _dataset_config(args: argparse.Namespace) -> DatasetConfig:
+    return dataclasses.replace(
+        DatasetConfig(),
+        latency_s=args.latency,
+        min_speed=args.min_speed,
+        block_s=args.block,
+        val_fraction=args.val_fraction,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    name = args._learn_command
+    try:
+        if name == "train":
+            return _train(args)
+        if name == "export":
+            return _export(args)
+        return _evaluate(args)
+    except LearnError as e:
+        print(f"automata {name}: error: {e}", file=sys.stderr)
+        return 1
+    except ValueError as e:  # an option out of range, caught by a config's validation
+        print(f"automata {name}: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _check_out(out: Path) -> None:
+    if out.suffix != ".onnx":
+        raise LearnError(f"{out}: --out must name an .onnx file")
+
+
+def _print_drops(summary: dict[str, Any]) -> None:
+    dropped = ", ".join(f"{k} {v}" for k, v in summary["dropped"].items() if v) or "none"
+    print(
+        f"{summary['samples']} samples from {summary['candidates']} commands "
+        f"({summary['train_samples']} train, {summary['val_samples']} validation); "
+        f"dropped: {dropped}"
+    )
+
+
+def _train(args: argparse.Namespace) -> int:
+    _check_out(args.out)
+    from automata.learn import checkpoint
+    from automata.learn.dataset import build_dataset
+    from automata.learn.metrics import format_table
+    from automata.learn.release import release
+    from automata.learn.train import (
+        TrainConfig,
+        ideal_loss,
+        plot_losses,
+        train,
+        validation_table,
+    )
+
+    ds = build_dataset(args.data, _dataset_config(args))
+    _print_drops(ds.summary())
+    cfg = TrainConfig(
+        max_epochs=args.epochs,
+        patience=args.patience,
+        seed=args.seed,
+        h_speed=args.h_speed,
+        h_curvature=args.h_curvature,
+        threads=args.threads,
+    )
+    order = [args.kind, *(k for k in _KINDS if k != args.kind)]
+    results = {k: train(k, ds, cfg, progress=not args.no_progress) for k in order}
+    table = validation_table(ds, results)
+    print(format_table(table))
+    out: Path = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    main = results[args.kind]
+    ckpt = out.with_suffix(".pt")
+    checkpoint.save(ckpt, main, ds, table)
+    plot = plot_losses(results, out.with_name(out.stem + ".loss.png"), baseline=ideal_loss(ds, cfg))
+    va = ds.val_index
+    rel = release(
+        main.model,
+        args.kind,
+        out,
+        data=ds.summary(),
+        training=checkpoint.training_record(main),
+        validation_rmse={k: dataclasses.asdict(v) for k, v in table.items()},
+        val_imu=ds.imu[va],
+        val_desired=ds.desired[va],
+        dynamic_batch=not args.no_dynamic,
+    )
+    _print_release(rel, extra=[ckpt, plot])
+    return 0
+
+
+def _print_release(rel: Any, extra: list[Path]) -> None:
+    rep = rel.export
+    print(
+        f"parity onnxruntime vs torch on {rep.parity_samples} validation samples: "
+        f"max abs {rep.parity_max_abs:.3g}"
+        + (f" (dynamic {rep.parity_dynamic_max_abs:.3g})" if rep.dynamic_path else "")
+    )
+    files = [
+        rep.path,
+        *([rep.dynamic_path] if rep.dynamic_path else []),
+        rel.card_md,
+        rel.card_json,
+        *extra,
+    ]
+    print("wrote " + ", ".join(str(f) for f in files))
+
+
+def _export(args: argparse.Namespace) -> int:
+    _check_out(args.out)
+    from automata.learn import checkpoint
+    from automata.learn.release import release
+
+    ck = checkpoint.load(args.checkpoint)
+    rel = release(
+        ck.model,
+        ck.kind,
+        args.out,
+        data=ck.data,
+        training=ck.training,
+        validation_rmse=ck.metrics,
+        val_imu=ck.val_imu,
+        val_desired=ck.val_desired,
+        dynamic_batch=not args.no_dynamic,
+    )
+    _print_release(rel, extra=[])
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from automata.learn.dataset import build_dataset
+    from automata.learn.evaluate import evaluate, load_model
+    from automata.learn.metrics import format_table
+
+    model = load_model(args.model)
+    ds = build_dataset(args.data, _dataset_config(args), split="none")
+    table = evaluate(model, ds.imu, ds.desired, ds.command)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "model": str(args.model),
+                    "kind": model.kind,
+                    "samples": len(ds),
+                    "data_hash": ds.content_hash,
+                    "dropped": ds.drops,
+                    "rmse": {k: dataclasses.asdict(v) for k, v in table.items()},
+                }
+            )
+        )
+    else:
+        print(
+            f"{len(ds)} samples from {ds.candidates} commands; dropped: "
+            + (", ".join(f"{k} {v}" for k, v in ds.drops.items() if v) or "none")
+        )
+        print(format_table(table, title="RMSE on the data"))
+    return 0

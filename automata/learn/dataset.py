@@ -1,0 +1,482 @@
+"""Training samples <(v_r, c_r), y, (v_c, c_c)> from recordings of joystick driving.
+
+For every command k sent at time t_k (``/command/final``) and held until the next one t_{k+1}:
+
+- (v_c, c_c) is that command: the label;
+- the motion it produced is measured over the command's interval shifted by the system
+  latency L, [t_k + L, t_{k+1} + L]: v_r is the time average of the wheel-odometry speed
+  (``/odom``) and omega_r the time average of the yaw rate left-positive, which is -gyro_z
+  because the VN-100 body frame has z down. Both signals are linearly interpolated between
+  samples and integrated exactly. c_r = omega_r / v_r, the ratio of the averages: heading
+  change over distance travelled, the curvature of the path actually driven in the interval;
+- y is the 100 IMU samples (raw body frame, channels as in ``model_interface.IMU_CHANNELS``)
+  ending at t_k: what the policy sees when it decides.
+
+Samples failing a rule are dropped, each counted under the first rule it fails (``RULES``, in
+order). The split into training and validation is by contiguous time blocks; training samples
+close to a validation block are dropped too, so no validation sample shares IMU data with a
+training one. Nothing here imports torch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from automata.control.model_interface import IMU_CHANNELS, IMU_RATE_HZ, IMU_WINDOW
+from automata.learn.errors import DataError
+from automata.messages import Command, ImuSample, Odometry
+from automata.record.errors import RecordError
+from automata.record.reader import RecordingInfo, RecordingReader, sessions
+from automata.record.schema import TOPIC_COMMAND_FINAL, TOPIC_IMU, TOPIC_ODOM
+
+DATASET_VERSION: Final = "1"
+
+F32 = npt.NDArray[np.float32]
+I64 = npt.NDArray[np.int64]
+Bool = npt.NDArray[np.bool_]
+Arr = npt.NDArray[Any]  # internal arithmetic, where numpy's stubs cannot follow the dtypes
+
+# The drop rules, in the order they are applied; a sample counts under the first it fails.
+RULES: Final[dict[str, str]] = {
+    "command_gap": "no next command within max_command_gap_s: the interval of the last "
+    "command of a recording, or of one before a pause, is unknown",
+    "imu_gap": "the IMU does not cover the command's latency-shifted interval without a gap "
+    "longer than max_imu_gap_s",
+    "odom_gap": "odometry does not cover the command's latency-shifted interval without a gap "
+    "longer than max_odom_gap_s",
+    "imu_window": "fewer than imu_window contiguous IMU samples end at the command time, or the "
+    "newest is older than max_imu_gap_s",
+    "non_finite": "a NaN or infinity in the command, the IMU window or the interval's IMU or "
+    "odometry samples",
+    "low_speed": "|v_r| < min_speed: curvature omega/v is ill-defined near standstill",
+    "reverse": "v_c < 0 or v_r < 0: the model is for forward driving, as the planner is",
+    "speed_outlier": "|v_r| or |v_c| > max_speed: wheel spin in the air or an odometry glitch",
+    "curvature_outlier": "|c_r| or |c_c| > max_curvature: beyond what the car can turn",
+    "split_guard": "a training sample within guard_s of a validation block: it would share "
+    "IMU data with validation samples",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class DatasetConfig:
+    """How samples are built and which are dropped (seconds, m/s, 1/m)."""
+
+    latency_s: float = 0.08
+    min_speed: float = 0.25
+    max_speed: float = 6.0
+    max_curvature: float = 4.0
+    # Commands come at 40 Hz (25 ms); a longer gap is a pause in the recording.
+    max_command_gap_s: float = 0.2
+    # The IMU streams at 200 Hz (5 ms): 25 ms is four lost samples in a row.
+    max_imu_gap_s: float = 0.025
+    # The VESC is polled at 50 Hz (20 ms): 100 ms is four lost replies in a row.
+    max_odom_gap_s: float = 0.1
+    imu_window: int = IMU_WINDOW
+    block_s: float = 10.0
+    val_fraction: float = 0.2
+    # IMU window (0.5 s) + latency + one command interval, rounded up.
+    guard_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{f.name}: must be a finite number >= 0, got {value!r}")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction: must be in (0, 1), got {self.val_fraction}")
+        if self.imu_window < 1 or self.block_s <= 0:
+            raise ValueError("imu_window and block_s: must be positive")
+
+
+@dataclass(frozen=True, slots=True)
+class SourceFile:
+    """One input recording and its content hash."""
+
+    path: str
+    sha256: str
+    size: int
+    session: str
+    file_index: int
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    """Samples as arrays (row i is one sample) with their provenance."""
+
+    desired: F32  # [N, 2] (v_r m/s, c_r 1/m): the motion achieved, the model's input
+    imu: F32  # [N, imu_window, 6] raw body frame, oldest first
+    command: F32  # [N, 2] (v_c m/s, c_c 1/m): the command sent, the label
+    t_ns: I64  # [N] command time, host monotonic ns of its session
+    session: npt.NDArray[np.int32]  # [N] index into the sessions, in input order
+    val: Bool  # [N] True: validation sample
+    drops: dict[str, int]  # rule -> samples dropped by it
+    candidates: int  # commands considered
+    sources: tuple[SourceFile, ...]
+    config: DatasetConfig
+    content_hash: str = field(default="")
+
+    def __len__(self) -> int:
+        return int(self.desired.shape[0])
+
+    @property
+    def train_index(self) -> I64:
+        return np.flatnonzero(~self.val).astype(np.int64)
+
+    @property
+    def val_index(self) -> I64:
+        return np.flatnonzero(self.val).astype(np.int64)
+
+    def summary(self) -> dict[str, Any]:
+        """Plain data for the model card."""
+        return {
+            "dataset_version": DATASET_VERSION,
+            "content_hash": self.content_hash,
+            "samples": len(self),
+            "train_samples": int((~self.val).sum()),
+            "val_samples": int(self.val.sum()),
+            "candidates": self.candidates,
+            "dropped": dict(self.drops),
+            "rules": dict(RULES),
+            "config": dataclasses.asdict(self.config),
+            "imu_channels": list(IMU_CHANNELS),
+            "imu_rate_hz": IMU_RATE_HZ,
+            "sources": [dataclasses.asdict(s) for s in self.sources],
+        }
+
+
+def content_hash(
+    desired: F32,
+    imu: F32,
+    command: F32,
+    t_ns: I64,
+    val: Bool,
+    config: DatasetConfig,
+) -> str:
+    """sha256 over the sample arrays, the split and the rules' parameters."""
+    h = hashlib.sha256()
+    h.update(f"automata.dataset/{DATASET_VERSION}".encode())
+    h.update(json.dumps(dataclasses.asdict(config), sort_keys=True).encode())
+    for a in (desired, imu, command, t_ns, val):
+        h.update(str(a.shape).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return "sha256:" + h.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+# --- signals ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Signal:
+    """A sampled signal for interval means and gap checks (times in s, strictly increasing)."""
+
+    t: Arr
+    x: Arr  # [n] or [n, k]; non-finite entries set to 0 and flagged in ``bad_cs``
+    gap_cs: I64  # gap_cs[i] = number of gaps > max_gap among the first i gaps
+    bad_cs: I64  # bad_cs[i] = number of non-finite samples among the first i samples
+
+    @staticmethod
+    def of(t: Arr, x: Arr, max_gap: float) -> _Signal:
+        finite = np.isfinite(x) if x.ndim == 1 else np.isfinite(x).all(axis=1)
+        x = np.where(np.isfinite(x), x, 0.0)
+        gaps = np.diff(t) > max_gap
+        return _Signal(
+            t=t,
+            x=x,
+            gap_cs=np.concatenate([[0], np.cumsum(gaps)]).astype(np.int64),
+            bad_cs=np.concatenate([[0], np.cumsum(~finite)]).astype(np.int64),
+        )
+
+    def covered(self, a: Arr, b: Arr) -> Arr:
+        """[a, b] lies within the samples, with no gap longer than the signal's max gap."""
+        n = self.t.shape[0]
+        if n < 2:
+            return np.zeros(a.shape, dtype=bool)
+        inside = (a >= self.t[0]) & (b <= self.t[-1])
+        ja = np.clip(np.searchsorted(self.t, a, "right") - 1, 0, n - 1)  # at or before a
+        jb = np.clip(np.searchsorted(self.t, b, "left"), 0, n - 1)  # at or after b
+        ok: Arr = inside & (self.gap_cs[jb] - self.gap_cs[ja] == 0)
+        return ok
+
+    def finite(self, a: Arr, b: Arr) -> Arr:
+        """No non-finite sample among those spanning [a, b]."""
+        n = self.t.shape[0]
+        ja = np.clip(np.searchsorted(self.t, a, "right") - 1, 0, n - 1)
+        jb = np.clip(np.searchsorted(self.t, b, "left"), 0, n - 1)
+        ok: Arr = self.bad_cs[jb + 1] - self.bad_cs[ja] == 0
+        return ok
+
+    def mean(self, a: Arr, b: Arr) -> Arr:
+        """Time average over [a, b] of the linear interpolation (exact; needs ``covered``)."""
+        t, x = self.t, self.x
+        dt = np.diff(t)
+        slope = np.diff(x) / dt
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (x[1:] + x[:-1]) * dt)])
+
+        def integral(at: Arr) -> Arr:
+            j = np.clip(np.searchsorted(t, at, "right") - 1, 0, t.shape[0] - 2)
+            u = at - t[j]
+            result: Arr = cum[j] + x[j] * u + 0.5 * slope[j] * u * u
+            return result
+
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means: Arr = (integral(b) - integral(a)) / (b - a)
+        return means
+
+
+@dataclass
+class _SessionArrays:
+    imu_t: I64
+    imu: Arr  # [n, 6]
+    odom_t: I64
+    odom_v: Arr
+    cmd_t: I64
+    cmd: Arr  # [m, 2]
+
+
+def _load_session(files: Sequence[RecordingInfo]) -> _SessionArrays:
+    imu_t: list[int] = []
+    imu: list[tuple[float, ...]] = []
+    odom_t: list[int] = []
+    odom_v: list[float] = []
+    cmd_t: list[int] = []
+    cmd: list[tuple[float, float]] = []
+    reader = RecordingReader([f.path for f in files], {TOPIC_IMU, TOPIC_ODOM, TOPIC_COMMAND_FINAL})
+    for rec in reader:
+        m = rec.message
+        if isinstance(m, ImuSample):
+            imu_t.append(rec.log_time_ns)
+            imu.append((*m.accel, *m.gyro))
+        elif isinstance(m, Odometry):
+            odom_t.append(rec.log_time_ns)
+            odom_v.append(m.speed)
+        elif isinstance(m, Command):
+            cmd_t.append(rec.log_time_ns)
+            cmd.append((m.speed, m.curvature))
+    where = ", ".join(str(f.path) for f in files)
+    for topic, values in ((TOPIC_COMMAND_FINAL, cmd), (TOPIC_IMU, imu), (TOPIC_ODOM, odom_v)):
+        if not values:
+            raise DataError(
+                where,
+                f"needs {topic}",
+                f"no {topic} records: a training recording must hold the commands sent, the IMU "
+                "and the odometry (record with `automata collect`)",
+            )
+    return _SessionArrays(
+        imu_t=np.asarray(imu_t, dtype=np.int64),
+        imu=np.asarray(imu, dtype=np.float64).reshape(-1, 6),
+        odom_t=np.asarray(odom_t, dtype=np.int64),
+        odom_v=np.asarray(odom_v, dtype=np.float64),
+        cmd_t=np.asarray(cmd_t, dtype=np.int64),
+        cmd=np.asarray(cmd, dtype=np.float64).reshape(-1, 2),
+    )
+
+
+@dataclass
+class _SessionSamples:
+    desired: F32
+    imu: F32
+    command: F32
+    t_ns: I64
+    drops: dict[str, int]
+    candidates: int
+
+
+def samples_from_arrays(s: _SessionArrays, cfg: DatasetConfig) -> _SessionSamples:
+    """Apply the sample construction and the drop rules to one session's signals."""
+    # Duplicate times keep their first sample: interpolation needs strictly increasing times.
+    imu_t, first = np.unique(s.imu_t, return_index=True)
+    raw_imu = s.imu[first]
+    odom_t, first = np.unique(s.odom_t, return_index=True)
+    odom_v = s.odom_v[first]
+    t0 = min(int(imu_t[0]), int(odom_t[0]), int(s.cmd_t.min()))
+    sec = 1e-9
+    imu_sig = _Signal.of((imu_t - t0) * sec, raw_imu, cfg.max_imu_gap_s)
+    yaw = _Signal.of((imu_t - t0) * sec, -raw_imu[:, 5], cfg.max_imu_gap_s)  # z down: yaw = -gz
+    odom = _Signal.of((odom_t - t0) * sec, odom_v, cfg.max_odom_gap_s)
+    order = np.argsort(s.cmd_t, kind="stable")
+    cmd_t, cmd = s.cmd_t[order], s.cmd[order]
+    m = cmd_t.shape[0]
+    tk = (cmd_t - t0) * sec
+    t_next = np.append(tk[1:], np.inf)
+    a, b = tk + cfg.latency_s, t_next + cfg.latency_s
+    b_safe = np.where(np.isfinite(b), b, a + 1.0)
+
+    alive = np.ones(m, dtype=bool)
+    drops: dict[str, int] = {}
+
+    def rule(name: str, ok: Arr) -> None:
+        failing = alive & ~ok
+        drops[name] = int(failing.sum())
+        alive[failing] = False
+
+    rule("command_gap", (t_next - tk <= cfg.max_command_gap_s) & (t_next > tk))
+    rule("imu_gap", imu_sig.covered(a, b_safe))
+    rule("odom_gap", odom.covered(a, b_safe))
+
+    w = cfg.imu_window
+    n_imu = imu_sig.t.shape[0]
+    end = np.searchsorted(imu_sig.t, tk, "right")  # window = samples [end - w, end)
+    start = end - w
+    okw = start >= 0
+    s_c = np.clip(start, 0, n_imu - 1)
+    e_c = np.clip(end - 1, 0, n_imu - 1)
+    okw &= imu_sig.gap_cs[e_c] - imu_sig.gap_cs[s_c] == 0
+    okw &= tk - imu_sig.t[e_c] <= cfg.max_imu_gap_s
+    rule("imu_window", okw)
+
+    v_r = np.where(alive, odom.mean(a, b_safe), np.nan)
+    omega = np.where(alive, yaw.mean(a, b_safe), np.nan)
+    finite = np.isfinite(cmd).all(axis=1)
+    finite &= imu_sig.finite(a, b_safe) & odom.finite(a, b_safe)
+    finite &= imu_sig.bad_cs[np.clip(end, 0, n_imu)] - imu_sig.bad_cs[s_c] == 0
+    finite &= np.isfinite(v_r) & np.isfinite(omega)
+    rule("non_finite", finite)
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c_r = omega / v_r
+        rule("low_speed", np.abs(v_r) >= cfg.min_speed)
+        rule("reverse", (cmd[:, 0] >= 0) & (v_r >= 0))
+        rule("speed_outlier", (np.abs(v_r) <= cfg.max_speed) & (np.abs(cmd[:, 0]) <= cfg.max_speed))
+        rule(
+            "curvature_outlier",
+            (np.abs(c_r) <= cfg.max_curvature) & (np.abs(cmd[:, 1]) <= cfg.max_curvature),
+        )
+
+    keep = np.flatnonzero(alive)
+    win = start[keep, None] + np.arange(w)[None, :]
+    return _SessionSamples(
+        desired=np.stack([v_r[keep], c_r[keep]], axis=1).astype(np.float32),
+        imu=raw_imu[win].astype(np.float32).reshape(keep.shape[0], w, 6),
+        command=cmd[keep].astype(np.float32),
+        t_ns=cmd_t[keep],
+        drops=drops,
+        candidates=m,
+    )
+
+
+def block_split(t_ns: I64, session: npt.NDArray[np.int32], cfg: DatasetConfig) -> tuple[Bool, Bool]:
+    """(val, guard): contiguous time blocks, every ``round(1/val_fraction)``-th for validation.
+
+    Blocks are counted from each session's first sample, numbered on across sessions; a
+    training sample within ``guard_s`` of the edge of a validation block is marked ``guard``.
+    """
+    period = max(2, round(1.0 / cfg.val_fraction))
+    val = np.zeros(t_ns.shape, dtype=bool)
+    guard = np.zeros(t_ns.shape, dtype=bool)
+    offset = 0
+    for sess in np.unique(session):
+        idx = np.flatnonzero(session == sess)
+        rel = (t_ns[idx] - t_ns[idx].min()) * 1e-9
+        local = np.floor(rel / cfg.block_s).astype(np.int64)
+        block = local + offset
+        is_val = block % period == period - 1
+        val[idx] = is_val
+        pos = rel - local * cfg.block_s  # time since the block started
+        near_next = (
+            (cfg.block_s - pos < cfg.guard_s)
+            & ((block + 1) % period == period - 1)
+            & (local < local.max())
+        )
+        near_prev = (pos < cfg.guard_s) & ((block - 1) % period == period - 1) & (local > 0)
+        guard[idx] = ~is_val & (near_next | near_prev)
+        offset += int(local.max()) + 1
+    return val, guard
+
+
+def build_dataset(
+    paths: Iterable[str | Path],
+    config: DatasetConfig | None = None,
+    split: Literal["blocks", "none"] = "blocks",
+) -> Dataset:
+    """Read recordings and build the dataset; raises DataError naming the file and rule."""
+    cfg = config or DatasetConfig()
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise DataError("--data", "needs recordings", "no recording files given")
+    try:
+        groups = sessions(paths)
+    except RecordError as e:
+        raise DataError(", ".join(map(str, paths)), "readable recording", str(e)) from e
+    parts: list[_SessionSamples] = []
+    sources: list[SourceFile] = []
+    for group in groups:
+        try:
+            parts.append(samples_from_arrays(_load_session(group), cfg))
+        except RecordError as e:
+            where = ", ".join(str(g.path) for g in group)
+            raise DataError(where, "readable recording", str(e)) from e
+        sources += [
+            SourceFile(
+                str(g.path), file_sha256(g.path), g.path.stat().st_size, g.session, g.file_index
+            )
+            for g in group
+        ]
+    drops = {name: sum(p.drops.get(name, 0) for p in parts) for name in RULES}
+    desired = np.concatenate([p.desired for p in parts])
+    imu = np.concatenate([p.imu for p in parts])
+    command = np.concatenate([p.command for p in parts])
+    t_ns = np.concatenate([p.t_ns for p in parts])
+    session = np.concatenate([np.full(len(p.t_ns), i, dtype=np.int32) for i, p in enumerate(parts)])
+    candidates = sum(p.candidates for p in parts)
+    where = ", ".join(str(p) for p in paths)
+    if desired.shape[0] == 0:
+        worst = max(drops, key=lambda k: drops[k])
+        raise DataError(
+            where,
+            worst,
+            f"all {candidates} samples were dropped ("
+            + ", ".join(f"{k} {v}" for k, v in drops.items() if v)
+            + f"); most by {worst}: {RULES[worst]}",
+        )
+    if split == "blocks":
+        val, guard = block_split(t_ns, session, cfg)
+        drops["split_guard"] = int(guard.sum())
+        keep = ~guard
+        desired, imu, command, t_ns, session, val = (
+            desired[keep],
+            imu[keep],
+            command[keep],
+            t_ns[keep],
+            session[keep],
+            val[keep],
+        )
+        if not val.any() or val.all():
+            n_blocks = max(2, round(1.0 / cfg.val_fraction))
+            raise DataError(
+                where,
+                "block split",
+                f"{len(val)} samples do not fill both splits: the block split needs at least "
+                f"{n_blocks} blocks of {cfg.block_s} s of usable driving",
+            )
+    else:
+        val = np.zeros(t_ns.shape, dtype=bool)
+    return Dataset(
+        desired=desired,
+        imu=imu,
+        command=command,
+        t_ns=t_ns,
+        session=session,
+        val=val,
+        drops=drops,
+        candidates=candidates,
+        sources=tuple(sources),
+        config=cfg,
+        content_hash=content_hash(desired, imu, command, t_ns, val, cfg),
+    )

@@ -1,0 +1,170 @@
+"""The IKD networks: raw SI units in, raw SI units out (normalisation lives inside).
+
+- ``LearnedIKD`` f_theta: the IMU window (100 x 6, flattened to 600) through an encoder
+  600 -> 256 -> 256 -> 2, its 2-d embedding concatenated with the normalised desired motion
+  (v, c), then a head 4 -> 32 -> 32 -> 2: the command (v_c, c_c).
+- ``AblationIKD`` f_A: the desired motion alone, 2 -> 32 -> 32 -> 2.
+
+ReLU after every hidden layer, none after an output. Inputs are standardised with the
+training split's per-channel mean and std, outputs de-standardised with the labels' mean and
+std; all of it is in buffers, so the exported graph carries it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch import Tensor, nn
+
+from automata.control.model_interface import IMU_WINDOW, ModelKind
+
+# A channel whose training std is below this is constant: divide by 1, not by ~0.
+_MIN_STD = 1e-6
+
+
+@dataclass(frozen=True)
+class Normalisation:
+    """Per-channel mean and std of the training split (float32 arrays)."""
+
+    imu_mean: npt.NDArray[np.float32]  # [6]
+    imu_std: npt.NDArray[np.float32]
+    desired_mean: npt.NDArray[np.float32]  # [2]
+    desired_std: npt.NDArray[np.float32]
+    command_mean: npt.NDArray[np.float32]  # [2]
+    command_std: npt.NDArray[np.float32]
+
+    @staticmethod
+    def fit(
+        imu: npt.NDArray[np.float32],
+        desired: npt.NDArray[np.float32],
+        command: npt.NDArray[np.float32],
+    ) -> Normalisation:
+        def ms(a: npt.NDArray[Any]) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+            a64 = a.astype(np.float64)
+            std = a64.std(axis=0)
+            return (
+                a64.mean(axis=0).astype(np.float32),
+                np.where(std < _MIN_STD, 1.0, std).astype(np.float32),
+            )
+
+        im, isd = ms(imu.reshape(-1, imu.shape[-1]))
+        dm, dsd = ms(desired)
+        cm, csd = ms(command)
+        return Normalisation(im, isd, dm, dsd, cm, csd)
+
+    def as_dict(self) -> dict[str, list[float]]:
+        return {k: [float(x) for x in getattr(self, k)] for k in self.__dataclass_fields__}
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> Normalisation:
+        return Normalisation(**{k: np.asarray(d[k], dtype=np.float32) for k in _FIELDS})
+
+
+_FIELDS = (
+    "imu_mean",
+    "imu_std",
+    "desired_mean",
+    "desired_std",
+    "command_mean",
+    "command_std",
+)
+
+
+def _mlp(*sizes: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[i], sizes[i + 1]))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class _Scaled(nn.Module):
+    desired_mean: Tensor
+    desired_std: Tensor
+    command_mean: Tensor
+    command_std: Tensor
+
+    def __init__(self, norm: Normalisation) -> None:
+        super().__init__()
+        self.register_buffer("desired_mean", torch.from_numpy(norm.desired_mean.copy()))
+        self.register_buffer("desired_std", torch.from_numpy(norm.desired_std.copy()))
+        self.register_buffer("command_mean", torch.from_numpy(norm.command_mean.copy()))
+        self.register_buffer("command_std", torch.from_numpy(norm.command_std.copy()))
+
+    def _desired(self, desired: Tensor) -> Tensor:
+        return (desired - self.desired_mean) / self.desired_std
+
+    def _command(self, out: Tensor) -> Tensor:
+        return out * self.command_std + self.command_mean
+
+
+class LearnedIKD(_Scaled):
+    """f_theta(imu [B, 100, 6], desired [B, 2]) -> command [B, 2]."""
+
+    kind: ModelKind = "learned"
+    imu_mean: Tensor
+    imu_std: Tensor
+
+    def __init__(self, norm: Normalisation, imu_window: int = IMU_WINDOW) -> None:
+        super().__init__(norm)
+        self.imu_window = imu_window
+        self.register_buffer("imu_mean", torch.from_numpy(norm.imu_mean.copy()))
+        self.register_buffer("imu_std", torch.from_numpy(norm.imu_std.copy()))
+        self.encoder = _mlp(imu_window * 6, 256, 256, 2)
+        self.head = _mlp(4, 32, 32, 2)
+
+    def forward(self, imu: Tensor, desired: Tensor) -> Tensor:
+        x = ((imu - self.imu_mean) / self.imu_std).reshape(imu.shape[0], self.imu_window * 6)
+        out: Tensor = self._command(self.normalised(x, self._desired(desired)))
+        return out
+
+    def normalised(self, imu_flat_n: Tensor, desired_n: Tensor) -> Tensor:
+        """The network between the scalings: standardised inputs [B, 600] and [B, 2]."""
+        out: Tensor = self.head(torch.cat([self.encoder(imu_flat_n), desired_n], dim=1))
+        return out
+
+
+class AblationIKD(_Scaled):
+    """f_A(desired [B, 2]) -> command [B, 2]: the same recipe without the IMU."""
+
+    kind: ModelKind = "ablation"
+
+    def __init__(self, norm: Normalisation) -> None:
+        super().__init__(norm)
+        self.head = _mlp(2, 32, 32, 2)
+
+    def forward(self, desired: Tensor) -> Tensor:
+        out: Tensor = self._command(self.normalised(None, self._desired(desired)))
+        return out
+
+    def normalised(self, imu_flat_n: Tensor | None, desired_n: Tensor) -> Tensor:
+        """The network between the scalings (the IMU is not an input)."""
+        out: Tensor = self.head(desired_n)
+        return out
+
+
+def make_model(kind: ModelKind, norm: Normalisation, imu_window: int = IMU_WINDOW) -> nn.Module:
+    if kind == "learned":
+        return LearnedIKD(norm, imu_window)
+    if kind == "ablation":
+        return AblationIKD(norm)
+    raise ValueError(f"kind: {kind!r} is not a model kind (allowed: learned, ablation)")
+
+
+def predict(model: nn.Module, imu: Tensor, desired: Tensor) -> Tensor:
+    """Call either kind with the full inputs (the ablation ignores the IMU)."""
+    if isinstance(model, LearnedIKD):
+        out: Tensor = model(imu, desired)
+    else:
+        out = model(desired)
+    return out
+
+
+def weighted_loss(pred: Tensor, target: Tensor, h: Tensor) -> Tensor:
+    """Mean over the batch of ||target - pred||_H^2 with H = diag(h): (speed, curvature)."""
+    return ((target - pred).square() * h).sum(dim=1).mean()

@@ -1,0 +1,69 @@
+"""The last step of `automata train` and `automata export`: the verified ONNX file(s) + card."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from torch import nn
+
+from automata.control import model_interface as mi
+from automata.learn.card import build_card, write_card
+from automata.learn.export import PARITY_TOLERANCE, ExportReport, export
+
+
+@dataclass(frozen=True, slots=True)
+class Release:
+    export: ExportReport
+    card_json: Path
+    card_md: Path
+
+
+def release(
+    model: nn.Module,
+    kind: mi.ModelKind,
+    out: Path,
+    *,
+    data: dict[str, Any],
+    training: dict[str, Any],
+    validation_rmse: dict[str, dict[str, float]],
+    val_imu: npt.NDArray[np.float32],
+    val_desired: npt.NDArray[np.float32],
+    dynamic_batch: bool = True,
+) -> Release:
+    """Export ``model`` with parity on the validation samples, then write its card."""
+    report = export(
+        model,
+        kind,
+        out,
+        data_hash=data["content_hash"],
+        imu=val_imu,
+        desired=val_desired,
+        dynamic_batch=dynamic_batch,
+    )
+    inputs = [mi.INPUT_IMU, mi.INPUT_DESIRED] if kind == "learned" else [mi.INPUT_DESIRED]
+    card = build_card(
+        model_path=report.path,
+        model_sha256=hashlib.sha256(report.path.read_bytes()).hexdigest(),
+        kind=kind,
+        metadata=report.metadata,
+        inputs=inputs,
+        output=mi.OUTPUT_COMMAND,
+        data=data,
+        training=training,
+        validation_rmse=validation_rmse,
+        export={
+            "opset": report.opset,
+            "parity_samples": report.parity_samples,
+            "parity_max_abs": report.parity_max_abs,
+            "parity_dynamic_max_abs": report.parity_dynamic_max_abs,
+            "parity_tolerance": PARITY_TOLERANCE,
+            "dynamic_file": report.dynamic_path.name if report.dynamic_path else None,
+        },
+    )
+    card_json, card_md = write_card(report.path, card)
+    return Release(report, card_json, card_md)
