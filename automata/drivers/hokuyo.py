@@ -21,18 +21,23 @@ codes (below DMIN) and anything beyond DMAX, and angles computed once per sessio
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from collections import deque
-from collections.abc import Callable
-from typing import Final
+from collections.abc import Callable, Coroutine
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
 
 from automata.config import LidarConfig
-from automata.drivers.errors import DeviceNotFound, DeviceTimeout, HandshakeError, LinkLost
+from automata.drivers.errors import (
+    DeviceNotFound,
+    DeviceTimeout,
+    DriverError,
+    HandshakeError,
+    LinkLost,
+)
 from automata.drivers.health import Health
 from automata.drivers.reconnect import Backoff, keep_connected
 from automata.drivers.topic import Topic
@@ -90,6 +95,18 @@ UNEXPECTED_SCAN: Final = "unexpected_scan"
 OUT_OF_ORDER: Final = "out_of_order"
 
 
+async def _bounded(waiting: Coroutine[Any, Any, None], timeout_s: float) -> None:
+    """Wait for ``waiting`` at most ``timeout_s``; its errors do not matter to the caller."""
+    task = asyncio.ensure_future(waiting)
+    try:
+        await asyncio.wait({task}, timeout=timeout_s)
+    finally:
+        if not task.done():
+            task.cancel()
+        elif not task.cancelled():
+            task.exception()  # retrieved: a socket that closed with an error is closed anyway
+
+
 class TimestampUnwrapper:
     """Makes the sensor's 24-bit ms counter (wrapping every ~4.66 h) strictly increasing.
 
@@ -131,7 +148,13 @@ def ranges_to_m(
 
 
 class _Link:
-    """One TCP connection's decoded items, each with the host time of the read it ended in."""
+    """One TCP connection: decoded items, each with the host time of the read it ended in,
+    and a watchdog that aborts the connection when its deadline passes.
+
+    The watchdog is a timer rather than ``asyncio.wait_for`` around each read: on Python
+    3.10/3.11 ``wait_for`` loses a cancellation that arrives as the read completes, and a
+    driver that ignores its cancel would never stop.
+    """
 
     def __init__(
         self,
@@ -146,22 +169,41 @@ class _Link:
         self._pending: deque[tuple[scip.Reply | scip.Scan, int]] = deque()
         self._bad_checks = 0
         self._bad_blocks = 0
+        self._watchdog: asyncio.TimerHandle | None = None
+        self._expired: str | None = None
 
-    async def next_item(self, deadline: float) -> tuple[scip.Reply | scip.Scan, int] | None:
-        """The next item, or None if nothing complete arrived by ``deadline`` (loop time)."""
+    def arm(self, timeout_s: float, what: str) -> None:
+        """Abort the connection unless re-armed (or disarmed) within ``timeout_s``;
+        the session then ends with DeviceTimeout("no {what} within ...")."""
+        self.disarm()
         loop = asyncio.get_running_loop()
+        self._watchdog = loop.call_later(
+            timeout_s, self._expire, f"{what} within {timeout_s:.3f} s"
+        )
+
+    def disarm(self) -> None:
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            self._watchdog = None
+
+    def _expire(self, why: str) -> None:
+        self._expired = why
+        self.writer.transport.abort()  # the pending read ends; next_item raises DeviceTimeout
+
+    def _lost(self, why: str) -> DriverError:
+        address = self._driver.address
+        if self._expired is not None:
+            return DeviceTimeout(f"{address}: no {self._expired}")
+        return LinkLost(f"{address}: {why}")
+
+    async def next_item(self) -> tuple[scip.Reply | scip.Scan, int]:
         while not self._pending:
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return None
             try:
-                data = await asyncio.wait_for(self.reader.read(READ_CHUNK), remaining)
-            except asyncio.TimeoutError:
-                return None
+                data = await self.reader.read(READ_CHUNK)
             except OSError as e:
-                raise LinkLost(f"{self._driver.address}: {e}") from e
+                raise self._lost(str(e)) from e
             if not data:
-                raise LinkLost(f"{self._driver.address}: the sensor closed the connection")
+                raise self._lost("the sensor closed the connection")
             now = self._driver.clock()
             self._pending.extend((item, now) for item in self._decoder.feed(data))
             self._count_rejects()
@@ -172,16 +214,14 @@ class _Link:
         (scans a previous client left streaming until our QT lands)."""
         echo = command.decode("ascii").rstrip("\n")
         self.writer.write(command)
-        deadline = asyncio.get_running_loop().time() + REPLY_TIMEOUT_S
-        while True:
-            got = await self.next_item(deadline)
-            if got is None:
-                raise DeviceTimeout(
-                    f"{self._driver.address}: no reply to {echo} within {REPLY_TIMEOUT_S} s"
-                )
-            item = got[0]
-            if isinstance(item, scip.Reply) and item.echo == echo:
-                return item
+        self.arm(REPLY_TIMEOUT_S, f"reply to {echo}")
+        try:
+            while True:
+                item, _ = await self.next_item()
+                if isinstance(item, scip.Reply) and item.echo == echo:
+                    return item
+        finally:
+            self.disarm()
 
     def _count_rejects(self) -> None:
         stats = self._decoder.stats
@@ -195,16 +235,51 @@ class _Link:
 
 
 class _DatagramReceiver(asyncio.DatagramProtocol):
-    def __init__(self, driver: HokuyoDriver, alive: asyncio.Event) -> None:
+    """Feeds relayed datagrams to the driver; a timer notices when the relay goes silent."""
+
+    def __init__(self, driver: HokuyoDriver, lost: asyncio.Future[None], stall_s: float) -> None:
         self._driver = driver
-        self._alive = alive
+        self._lost = lost
+        self._stall_s = stall_s
+        self._timer: asyncio.TimerHandle | None = None
+        self._scans = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self._arm(FIRST_SCAN_TIMEOUT_S)
 
     def datagram_received(self, data: bytes, addr: tuple[str | object, ...]) -> None:
         if self._driver.handle_datagram(data, self._driver.clock()):
-            self._alive.set()
+            self._scans += 1
+            self._arm(self._stall_s)
 
     def error_received(self, exc: Exception) -> None:
         self._driver.health.record_error("socket", str(exc))
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._disarm()
+        if not self._lost.done():
+            self._lost.set_result(None)
+
+    def _arm(self, timeout_s: float) -> None:
+        self._disarm()
+        loop = asyncio.get_running_loop()
+        self._timer = loop.call_later(timeout_s, self._silent, timeout_s)
+
+    def _disarm(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+    def _silent(self, timeout_s: float) -> None:
+        # Reported once per silence; the next scan re-arms the timer.
+        self._timer = None
+        health = self._driver.health
+        if health.connected or self._scans == 0:
+            what = "first scan" if self._scans == 0 else "scan"
+            health.record_error(
+                DeviceTimeout.__name__, f"no {what} relayed within {timeout_s:.3f} s"
+            )
+        health.set_connected(False)
 
 
 class HokuyoDriver:
@@ -258,22 +333,30 @@ class HokuyoDriver:
             await self._stream(link, period_s)
         except asyncio.CancelledError:
             # Stop the laser and the stream: the sensor would otherwise keep both running.
-            link.writer.write(scip.qt())
+            if not link.writer.is_closing():
+                link.writer.write(scip.qt())
             raise
         finally:
+            link.disarm()
             link.writer.close()
-            with contextlib.suppress(OSError, asyncio.TimeoutError):
-                await asyncio.wait_for(link.writer.wait_closed(), CLOSE_TIMEOUT_S)
+            await _bounded(link.writer.wait_closed(), CLOSE_TIMEOUT_S)
 
     async def _connect(self) -> _Link:
+        # asyncio.wait, not wait_for: see _Link on lost cancellations.
+        opening = asyncio.ensure_future(asyncio.open_connection(self.cfg.host, self.cfg.port))
         try:
-            reader, writer = await asyncio.wait_for(
-                asyncio.open_connection(self.cfg.host, self.cfg.port), CONNECT_TIMEOUT_S
-            )
-        except asyncio.TimeoutError as e:
-            raise DeviceTimeout(
-                f"{self.address}: no TCP connection within {CONNECT_TIMEOUT_S} s"
-            ) from e
+            await asyncio.wait({opening}, timeout=CONNECT_TIMEOUT_S)
+        except asyncio.CancelledError:
+            if not opening.done():
+                opening.cancel()
+            elif not opening.cancelled() and opening.exception() is None:
+                opening.result()[1].close()  # connected just as we were cancelled
+            raise
+        if not opening.done():
+            opening.cancel()
+            raise DeviceTimeout(f"{self.address}: no TCP connection within {CONNECT_TIMEOUT_S} s")
+        try:
+            reader, writer = opening.result()
         except ConnectionRefusedError as e:
             raise DeviceNotFound(f"{self.address}: connection refused") from e
         except OSError as e:
@@ -305,59 +388,41 @@ class HokuyoDriver:
         return 60.0 / params.scan_rpm
 
     async def _stream(self, link: _Link, period_s: float) -> None:
-        loop = asyncio.get_running_loop()
         stall_s = (SCAN_STALL_PERIODS + 1) * period_s
-        deadline = loop.time() + FIRST_SCAN_TIMEOUT_S
+        stalled = f"scan ({SCAN_STALL_PERIODS} scan periods and one of slack)"
+        link.arm(FIRST_SCAN_TIMEOUT_S, "first scan")
         while True:
-            got = await link.next_item(deadline)
-            if got is None:
-                waited = "the first scan" if self.health.messages == 0 else "a scan"
-                raise DeviceTimeout(f"{self.address}: no {waited} for {SCAN_STALL_PERIODS} periods")
-            item, now = got
+            item, now = await link.next_item()
             if isinstance(item, scip.Reply):
                 if item.command == "MD" and item.status == "0M":
                     self.health.record_error(UNSTABLE_SCAN)
-                    deadline = loop.time() + stall_s
+                    link.arm(stall_s, stalled)
                 else:
                     self._unexpected_reply(item)
-                continue
-            if self._accept(item, now):
-                deadline = loop.time() + stall_s
+            elif self._accept(item, now):
+                link.arm(stall_s, stalled)
 
     # ------------------------------------------------------------------ UDP
 
     async def _udp_session(self) -> None:
         loop = asyncio.get_running_loop()
-        alive = asyncio.Event()
+        lost: asyncio.Future[None] = loop.create_future()
         self._begin(UDP_PARAMS)
+        stall_s = (SCAN_STALL_PERIODS + 1) * 60.0 / UDP_PARAMS.scan_rpm
         try:
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _DatagramReceiver(self, alive), local_addr=(self.cfg.host, self.cfg.port)
+                lambda: _DatagramReceiver(self, lost, stall_s),
+                local_addr=(self.cfg.host, self.cfg.port),
             )
         except OSError as e:
             raise DeviceNotFound(f"cannot bind UDP {self.address}: {e}") from e
         try:
             self.bound_port = transport.get_extra_info("sockname")[1]
             self.health.detail["bind"] = f"{self.cfg.host}:{self.bound_port}"
-            stall_s = (SCAN_STALL_PERIODS + 1) * 60.0 / UDP_PARAMS.scan_rpm
-            timeout = FIRST_SCAN_TIMEOUT_S
-            while True:
-                alive.clear()
-                try:
-                    await asyncio.wait_for(alive.wait(), timeout)
-                except asyncio.TimeoutError:
-                    if self.health.connected or self.health.messages == 0:
-                        self.health.record_error(
-                            DeviceTimeout.__name__,
-                            f"no scan relayed to {self.health.detail['bind']}",
-                        )
-                    self.health.set_connected(False)
-                    timeout = FIRST_SCAN_TIMEOUT_S
-                    continue
-                self.health.set_connected(True)
-                timeout = stall_s
+            await lost
         finally:
             transport.close()
+        raise LinkLost(f"UDP socket {self.address} closed")
 
     def handle_datagram(self, data: bytes, now_ns: int) -> bool:
         """One relayed datagram (one SCIP block); True if it was a scan of our stream."""
@@ -436,6 +501,8 @@ class HokuyoDriver:
             ranges_m=ranges_to_m(item.ranges_mm, params.dmin_mm, params.dmax_mm),
             angles=angles,
         )
+        if not self.health.connected:
+            self.health.set_connected(True)  # UDP: the relay is back
         self.health.record_message(now_ns)
         self.topic.publish(scan)
         return True

@@ -1,0 +1,411 @@
+"""HokuyoDriver against FakeHokuyo over loopback: handshake, streaming, conversion, faults."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import math
+import time
+from collections.abc import AsyncIterator, Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from automata.bench.devices.fake_hokuyo import FakeHokuyo
+from automata.config import LidarConfig
+from automata.drivers.hokuyo import UDP_PARAMS, HokuyoDriver
+from automata.drivers.reconnect import Backoff
+from automata.messages import Scan
+from firmware_protocol import scip
+
+STEPS = 1081
+WAIT_S = 5.0  # generous: these wait for events that take tens of milliseconds
+
+
+def pattern() -> npt.NDArray[np.int64]:
+    """Distances that exercise every case: valid, error codes, DMIN/DMAX edges, beyond."""
+    r = 500 + (np.arange(STEPS, dtype=np.int64) * 37) % 29000
+    r[::97] = 3  # an error code
+    r[50], r[51], r[52], r[53] = 30001, 30000, 20, 19
+    return r
+
+
+SOURCE = pattern()
+
+
+def expected_m(mm: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+    return np.where((mm >= 20) & (mm <= 30000), mm / 1000.0, np.nan)
+
+
+def assert_ranges(scan: Scan, mm: npt.NDArray[np.int64]) -> None:
+    assert scan.ranges_m.dtype == np.float32
+    np.testing.assert_allclose(scan.ranges_m, expected_m(mm), rtol=1e-6, equal_nan=True)
+
+
+@contextlib.asynccontextmanager
+async def running(
+    fake_kw: dict[str, Any] | None = None, **cfg_kw: Any
+) -> AsyncIterator[tuple[FakeHokuyo, HokuyoDriver, list[Scan]]]:
+    """A started fake and a running driver; every published scan lands in the list."""
+    fake = FakeHokuyo(lambda: SOURCE, **(fake_kw or {}))
+    await fake.start()
+    published: list[Scan] = []
+    try:
+        cfg_kw.setdefault("port", fake.port)
+        driver = HokuyoDriver(
+            LidarConfig(host="127.0.0.1", **cfg_kw), backoff=Backoff(initial=0.01, maximum=0.1)
+        )
+        driver.topic.add_listener(published.append)
+        task = asyncio.create_task(driver.run())
+        try:
+            yield fake, driver, published
+            assert not task.done(), "the driver task ended by itself"
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        assert task.cancelled()
+    finally:
+        await fake.close()
+
+
+async def next_scans(driver: HokuyoDriver, n: int) -> list[Scan]:
+    """The next ``n`` scans the driver publishes."""
+
+    async def take() -> list[Scan]:
+        got: list[Scan] = []
+        async for scan in driver.topic.subscribe():
+            got.append(scan)
+            if len(got) == n:
+                break
+        return got
+
+    return await asyncio.wait_for(take(), WAIT_S)
+
+
+async def until(condition: Callable[[], bool]) -> None:
+    """Wait for a state change that has no event of its own (health counters)."""
+    for _ in range(int(WAIT_S / 0.005)):
+        if condition():
+            return
+        await asyncio.sleep(0.005)
+    raise AssertionError("condition not reached within the timeout")
+
+
+def rejected(driver: HokuyoDriver) -> int:
+    kinds = driver.health.error_kinds
+    return kinds["bad_check"] + kinds["bad_block"]
+
+
+# ---------------------------------------------------------------------------- streaming
+
+
+async def test_handshake_then_steady_streaming() -> None:
+    async with running() as (fake, driver, _):
+        await next_scans(driver, 1)
+        assert list(fake.commands)[:4] == ["QT", "PP", "BM", "MD0000108001000"]
+        assert driver.params == scip.UST_10LX
+        assert driver.health.connected
+        assert driver.health.detail["model"] == "UST-10LX"
+        assert driver.health.detail["scan_hz"] == 40.0
+        start = time.monotonic()
+        scans = await next_scans(driver, 40)
+        elapsed = time.monotonic() - start
+        assert 0.4 < elapsed < 3.0, f"40 scans of a 40 Hz sensor took {elapsed:.2f} s"
+        steps = np.diff([s.t_sensor_ms for s in scans])
+        assert np.all(steps > 0)
+        assert np.median(steps) in (24, 25, 26)
+        assert driver.health.errors == 0
+
+
+async def test_ranges_and_angles_match_the_source() -> None:
+    async with running() as (_, driver, _):
+        before = time.monotonic_ns()
+        (scan,) = await next_scans(driver, 1)
+        assert before <= scan.t_host_ns <= time.monotonic_ns()
+        assert_ranges(scan, SOURCE)
+        assert np.isnan(scan.ranges_m[[0, 50, 53, 97]]).all()
+        assert scan.ranges_m[51] == np.float32(30.0)
+        assert scan.ranges_m[52] == np.float32(0.02)
+        assert scan.angles.dtype == np.float32
+        want = 2 * math.pi * (np.arange(STEPS) - 540) / 1440
+        np.testing.assert_allclose(scan.angles, want, atol=1e-6)
+        assert scan.angles[540] == 0.0
+        assert scan.angles[0] == pytest.approx(-0.75 * math.pi)
+        assert np.all(np.diff(scan.angles) > 0)  # counter-clockwise positive
+        assert not scan.ranges_m.flags.writeable
+        (later,) = await next_scans(driver, 1)
+        assert later.angles is scan.angles  # computed once per session
+
+
+async def test_partial_range_with_clusters() -> None:
+    async with running(first_step=100, last_step=200, cluster=3) as (fake, driver, _):
+        (scan,) = await next_scans(driver, 1)
+        assert "MD0100020003000" in fake.commands
+        starts = np.arange(100, 201, 3)
+        ends = np.minimum(starts + 2, 200)
+        want_mm = []
+        for s, e in zip(starts, ends, strict=True):
+            group = SOURCE[s : e + 1]
+            valid = group[group >= 20]
+            want_mm.append(valid.min() if valid.size else group.min())
+        assert scan.ranges_m.shape == (34,)
+        assert_ranges(scan, np.array(want_mm))
+        want_angles = 2 * math.pi * ((starts + ends) / 2 - 540) / 1440
+        np.testing.assert_allclose(scan.angles, want_angles, atol=1e-6)
+
+
+async def test_host_stamp_comes_from_the_injected_clock() -> None:
+    fake = FakeHokuyo(lambda: SOURCE)
+    await fake.start()
+    driver = HokuyoDriver(
+        LidarConfig(host="127.0.0.1", port=fake.port), clock=lambda: time.monotonic_ns() + 10**15
+    )
+    task = asyncio.create_task(driver.run())
+    try:
+        (scan,) = await next_scans(driver, 1)
+        assert scan.t_host_ns > 10**15
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        await fake.close()
+
+
+async def test_timestamp_wrap_is_unwrapped() -> None:
+    start_ms = (1 << 24) - 300  # the 24-bit counter wraps ~12 scans in
+    async with running({"clock_start_ms": start_ms}) as (_, driver, _):
+        scans = await next_scans(driver, 30)
+        stamps = np.array([s.t_sensor_ms for s in scans])
+        assert stamps[0] < 1 << 24 < stamps[-1]
+        steps = np.diff(stamps)
+        assert np.all(steps > 0)
+        assert np.all(steps < 200)
+
+
+async def test_unstable_scans_are_skipped_and_counted() -> None:
+    async with running() as (fake, driver, published):
+        await next_scans(driver, 2)
+        fake.unstable(3)
+        await next_scans(driver, 5)
+        assert driver.health.error_kinds["unstable_scan"] == 3
+        unstable = {s.timestamp_ms for s in fake.history if s.status == "0M"}
+        assert len(unstable) == 3
+        assert not unstable & {s.t_sensor_ms % (1 << 24) for s in published}
+        assert driver.health.reconnects == 0
+
+
+# ---------------------------------------------------------------------------- faults
+
+
+async def test_stall_reconnects_and_recovers() -> None:
+    async with running() as (fake, driver, _):
+        await next_scans(driver, 2)
+        fake.stall()
+        await asyncio.wait_for(fake.wait_connections(2), WAIT_S)
+        assert driver.health.error_kinds["DeviceTimeout"] >= 1
+        fake.resume()
+        scans = await next_scans(driver, 3)
+        assert_ranges(scans[-1], SOURCE)
+        assert driver.health.connected
+        assert driver.health.reconnects >= 1
+
+
+async def test_garbage_is_counted_and_streaming_continues() -> None:
+    async with running() as (fake, driver, published):
+        await next_scans(driver, 2)
+        fake.inject_garbage(512)
+        await next_scans(driver, 5)
+        assert rejected(driver) >= 1
+        for scan in published:
+            assert_ranges(scan, SOURCE)
+
+
+async def test_bit_flips_are_counted_and_no_bad_scan_is_yielded() -> None:
+    async with running() as (fake, driver, published):
+        await next_scans(driver, 1)
+        for round_ in range(1, 4):
+            fake.flip_bits(1)
+            await until(lambda: rejected(driver) >= round_)  # noqa: B023 -- used at once
+            await next_scans(driver, 2)
+        assert rejected(driver) == 3
+        corrupted = {s.timestamp_ms for s in fake.history if s.corrupted}
+        assert len(corrupted) == 3
+        assert not corrupted & {s.t_sensor_ms % (1 << 24) for s in published}
+        for scan in published:
+            assert_ranges(scan, SOURCE)
+
+
+@pytest.mark.parametrize("reset", [False, True], ids=["fin", "rst"])
+async def test_dropped_connection_reconnects_by_itself(reset: bool) -> None:
+    async with running() as (fake, driver, _):
+        await next_scans(driver, 2)
+        fake.drop_connection(reset=reset)
+        await asyncio.wait_for(fake.wait_connections(2), WAIT_S)
+        await next_scans(driver, 3)
+        assert driver.health.error_kinds["LinkLost"] == 1
+        assert driver.health.reconnects == 1
+        assert list(fake.commands)[-4:] == ["QT", "PP", "BM", "MD0000108001000"]
+
+
+async def test_unplug_then_replug_recovers() -> None:
+    async with running() as (fake, driver, _):
+        await next_scans(driver, 2)
+        await fake.unplug()
+        await until(lambda: driver.health.error_kinds["DeviceNotFound"] >= 2)
+        assert not driver.health.connected
+        assert "refused" in (driver.health.last_error or "")
+        await fake.replug()
+        scans = await next_scans(driver, 3)
+        assert_ranges(scans[-1], SOURCE)
+        assert driver.health.connected
+        assert fake.connections == 2
+
+
+async def test_cancel_sends_qt() -> None:
+    fake = FakeHokuyo(lambda: SOURCE)
+    await fake.start()
+    driver = HokuyoDriver(LidarConfig(host="127.0.0.1", port=fake.port))
+    task = asyncio.create_task(driver.run())
+    try:
+        await next_scans(driver, 1)
+        assert fake.laser_on
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        assert task.cancelled()
+        await until(lambda: list(fake.commands)[-1] == "QT")
+        assert not fake.laser_on
+        assert not driver.health.connected
+    finally:
+        task.cancel()
+        await fake.close()
+
+
+async def test_wrong_geometry_is_a_handshake_error_and_retried() -> None:
+    narrow = dataclasses.replace(scip.UST_10LX, model="UST-05LN", amax=720)
+    fake = FakeHokuyo(lambda: SOURCE[:721], params=narrow)
+    await fake.start()
+    driver = HokuyoDriver(
+        LidarConfig(host="127.0.0.1", port=fake.port), backoff=Backoff(initial=0.01, maximum=0.02)
+    )
+    task = asyncio.create_task(driver.run())
+    try:
+        await asyncio.wait_for(fake.wait_connections(3), WAIT_S)
+        assert driver.health.error_kinds["HandshakeError"] >= 2
+        assert "0..720" in (driver.health.last_error or "")
+        assert driver.health.messages == 0
+        assert not driver.health.connected
+        assert not task.done()
+        assert "MD0000108001000" not in fake.commands
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        await fake.close()
+
+
+def test_config_with_steps_reversed_is_refused() -> None:
+    with pytest.raises(ValueError, match="first_step"):
+        HokuyoDriver(LidarConfig(first_step=600, last_step=500))
+
+
+# ---------------------------------------------------------------------------- UDP relay
+
+
+@contextlib.asynccontextmanager
+async def udp_driver(fake: FakeHokuyo, **cfg_kw: Any) -> AsyncIterator[HokuyoDriver]:
+    driver = HokuyoDriver(LidarConfig(transport="udp", host="127.0.0.1", port=0, **cfg_kw))
+    task = asyncio.create_task(driver.run())
+    try:
+        await until(lambda: driver.bound_port is not None)
+        yield driver
+        assert not task.done(), "the driver task ended by itself"
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+async def test_udp_relay_scans_stall_and_garbage() -> None:
+    fake = FakeHokuyo(lambda: SOURCE, clock_start_ms=(1 << 24) - 100)
+    await fake.start()
+    try:
+        async with udp_driver(fake) as driver:
+            assert driver.bound_port is not None
+            await fake.relay_udp(("127.0.0.1", driver.bound_port))
+            scans = await next_scans(driver, 10)
+            assert driver.params == UDP_PARAMS
+            assert driver.health.connected
+            for scan in scans:
+                assert_ranges(scan, SOURCE)
+            assert np.all(np.diff([s.t_sensor_ms for s in scans]) > 0)
+            assert scans[-1].t_sensor_ms > 1 << 24
+            np.testing.assert_allclose(
+                scans[0].angles, 2 * math.pi * (np.arange(STEPS) - 540) / 1440, atol=1e-6
+            )
+            fake.inject_garbage(300)
+            fake.flip_bits(1)
+            await next_scans(driver, 3)
+            assert rejected(driver) == 2
+            fake.stall()
+            await until(lambda: not driver.health.connected)
+            assert driver.health.error_kinds["DeviceTimeout"] == 1
+            fake.resume()
+            await next_scans(driver, 2)
+            assert driver.health.connected
+            assert driver.health.reconnects == 1
+    finally:
+        await fake.close()
+
+
+async def test_udp_scans_of_another_range_are_dropped() -> None:
+    fake = FakeHokuyo(lambda: SOURCE)
+    await fake.start()
+    try:
+        async with udp_driver(fake, first_step=0, last_step=1080) as driver:
+            assert driver.bound_port is not None
+            await fake.relay_udp(("127.0.0.1", driver.bound_port), 100, 200)
+            await until(lambda: driver.health.error_kinds["unexpected_scan"] >= 3)
+            assert driver.health.messages == 0
+    finally:
+        await fake.close()
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+async def test_cancel_as_a_scan_arrives_always_stops(transport: str) -> None:
+    # The worst moment to be cancelled: by a task woken by the very scan that completes the
+    # driver's own wait (asyncio.wait_for on 3.10/3.11 loses such a cancel: the driver would
+    # run on forever).
+    fake = FakeHokuyo(lambda: SOURCE)
+    await fake.start()
+
+    async def cancel_on_first_scan(driver: HokuyoDriver, task: asyncio.Task[None]) -> None:
+        async for _ in driver.topic.subscribe():
+            task.cancel()
+            return
+
+    try:
+        for _ in range(5):
+            port = fake.port if transport == "tcp" else 0
+            driver = HokuyoDriver(LidarConfig(transport=transport, host="127.0.0.1", port=port))
+            task = asyncio.create_task(driver.run())
+            canceller = asyncio.create_task(cancel_on_first_scan(driver, task))
+            if transport == "udp":
+                await until(lambda driver=driver: driver.bound_port is not None)
+                assert driver.bound_port is not None
+                await fake.relay_udp(("127.0.0.1", driver.bound_port))
+            done, _ = await asyncio.wait({task}, timeout=WAIT_S)
+            canceller.cancel()
+            task.cancel()
+            for t in (canceller, task):
+                with contextlib.suppress(asyncio.CancelledError):
+                    await t
+            assert done == {task}, "the driver ignored its cancellation"
+            assert driver.health.messages >= 1
+            fake.stop_relay()
+    finally:
+        await fake.close()
