@@ -1,0 +1,129 @@
+"""The control step: newest state in, the one command for the VESC out.
+
+``Controller.step(inputs, now_ns)`` is what the runtime calls at 40 Hz and what the mocked
+car's fast mode calls on its virtual clock: rho and the carrot on the route, the baseline
+u_B, the IKD policy's u, then the supervisor, the only path to the motor. Pure: the time is
+an argument and every input is a value; the only state is what a step must remember (the
+progress along the route, the previous command, the supervisor's latches).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from automata.config import Config
+from automata.control.ikd import IkdPolicy, PolicyOutput
+from automata.control.imu_window import ImuWindow
+from automata.control.supervisor import (
+    Supervisor,
+    SupervisorInputs,
+    SupervisorOutput,
+    monitored_inputs,
+)
+from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan
+from automata.planning.baseline import Baseline, BaselineDecision
+from automata.planning.route import Progress, Route, Tracker, load_route
+
+# Farther than this from the path, the pose (or the car) is not where the route assumes:
+# the carrot would pull across a wall. Half a corridor plus the car: stop and say why.
+LOST_CROSS_TRACK_M = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class StepInputs:
+    """The newest sample of each kind (None: never received) and the process's state."""
+
+    imu: ImuSample | None = None
+    pose: Pose | None = None
+    scan: Scan | None = None
+    odometry: Odometry | None = None
+    joystick: JoystickState | None = None
+    shutdown: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    final: SupervisorOutput  # what goes to the VESC
+    decision: BaselineDecision | None = None  # u_B and why (None without a pose)
+    policy: PolicyOutput | None = None  # u and where it came from
+    progress: Progress | None = None
+
+
+class Controller:
+    """The autonomous step of `automata run`."""
+
+    def __init__(
+        self,
+        route: Route,
+        tracker: Tracker,
+        baseline: Baseline,
+        policy: IkdPolicy,
+        window: ImuWindow,
+        supervisor: Supervisor,
+    ) -> None:
+        self.route = route
+        self.tracker = tracker
+        self.baseline = baseline
+        self.policy = policy
+        self.window = window
+        self.supervisor = supervisor
+
+    @classmethod
+    def from_config(cls, cfg: Config, route: Route | None = None) -> Controller:
+        if route is None:
+            if cfg.route.file is None:
+                raise ValueError("route.file: required to drive autonomously")
+            route = load_route(cfg.route.file)
+        return cls(
+            route=route,
+            tracker=Tracker(
+                route,
+                search_window=cfg.route.search_window,
+                carrot_distance=cfg.controller.carrot_distance,
+            ),
+            baseline=Baseline(cfg.car, cfg.controller, mount_x=cfg.lidar.mount_x),
+            policy=IkdPolicy.from_config(cfg.controller, cfg.car, cfg.imu),
+            window=ImuWindow.from_config(cfg.imu, cfg.supervisor),
+            supervisor=Supervisor(cfg.supervisor, cfg.car, monitored=monitored_inputs(cfg, "run")),
+        )
+
+    def step(self, inputs: StepInputs, now_ns: int) -> StepResult:
+        """One control period. The IMU window must already hold the samples up to ``now_ns``."""
+        pose = inputs.pose
+        decision = policy_out = progress = None
+        lost = False
+        if pose is not None:
+            progress = self.tracker.update(pose.x, pose.y)
+            lost = abs(progress.cross_track) > LOST_CROSS_TRACK_M
+            decision = self.baseline.decide(
+                pose,
+                self.tracker.carrot(),
+                speed=self.supervisor.last_output.command.speed,
+                scan=inputs.scan,
+                remaining=self.route.remaining(progress),
+            )
+            policy_out = self.policy.command(decision.command, self.window, now_ns)
+        final = self.supervisor.step(
+            SupervisorInputs.from_samples(
+                imu=inputs.imu,
+                pose=pose,
+                scan=inputs.scan,
+                odometry=inputs.odometry,
+                joystick=inputs.joystick,
+                localization_lost=lost,
+                shutdown=inputs.shutdown,
+            ),
+            None if policy_out is None else policy_out.command,
+            now_ns,
+            fallback=None if decision is None else decision.command,
+        )
+        return StepResult(final, decision, policy_out, progress)
+
+    def restart_lap(self, progress: Progress | None = None) -> None:
+        """Forget (or set) the progress: the car was carried somewhere else on the route."""
+        self.tracker.reset(progress)
+
+
+def with_target_speed(cfg: Config, speed: float) -> Config:
+    """The config with another target speed (the experiment sweeps it)."""
+    return replace(cfg, controller=replace(cfg.controller, target_speed=speed))
