@@ -311,6 +311,8 @@ class HokuyoDriver:
         self._angles: npt.NDArray[np.float32] | None = None
         self._last_sensor_ms: int | None = None
         self._sensor_period_ms: float | None = None
+        if cfg.transport == "udp":
+            self._begin(UDP_PARAMS)  # known up front: handle_datagram works before run()
 
     @property
     def address(self) -> str:
