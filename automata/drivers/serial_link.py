@@ -15,6 +15,7 @@ import asyncio
 import errno
 import logging
 import os
+import termios
 
 import serial
 
@@ -70,6 +71,17 @@ class SerialLink:
                 # ptys and some adapters lack ASYNC_LOW_LATENCY; FTDI adapters get the
                 # same effect from the udev rule's latency_timer=1.
                 log.debug("%s: low-latency mode not available: %s", self.port, e)
+        try:
+            # pyserial's timeout=0 leaves VMIN=0, under which a non-blocking read of an idle
+            # tty returns b"" instead of EAGAIN, indistinguishable from a hangup. VMIN=1 makes
+            # idle mean EAGAIN, so b"" can only mean the device is gone.
+            attrs = termios.tcgetattr(ser.fileno())
+            attrs[6][termios.VMIN] = 1
+            attrs[6][termios.VTIME] = 0
+            termios.tcsetattr(ser.fileno(), termios.TCSANOW, attrs)
+        except termios.error as e:
+            ser.close()
+            raise LinkLost(f"{self.port}: cannot configure the tty: {e}") from e
         self._serial = ser
         self._fd = ser.fileno()
         self._loop = asyncio.get_running_loop()

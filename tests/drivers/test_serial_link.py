@@ -50,3 +50,13 @@ async def test_vanished_port_raises_link_lost(pty_pair) -> None:
         os.close(master)  # what a USB unplug looks like from the slave side: EIO
         with pytest.raises(LinkLost):
             await asyncio.wait_for(reader, 5)
+
+
+async def test_an_idle_port_waits_instead_of_reading_as_gone(pty_pair) -> None:
+    master, path = pty_pair
+    async with SerialLink(path, 115200) as link:
+        reader = asyncio.create_task(link.read())
+        await asyncio.sleep(0.05)
+        assert not reader.done()  # idle is not end-of-file
+        os.write(master, b"x")
+        assert await asyncio.wait_for(reader, 5) == b"x"
