@@ -1,0 +1,365 @@
+"""VescDriver against FakeVesc over a real pty: handshake, streaming, faults, stop, recovery."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import math
+from collections.abc import AsyncIterator, Callable
+
+import pytest
+
+from automata.bench.devices.fake_vesc import RELEASED, FakeVesc, MotorCommand, MotorState
+from automata.config import CarConfig, VescConfig
+from automata.drivers.ackermann import Ackermann
+from automata.drivers.vesc import SentCommand, VescDriver
+from automata.messages import Odometry
+from firmware_protocol import vesc
+
+CAR = CarConfig()
+ACK = Ackermann(CAR)
+STATE = MotorState(
+    erpm=5536.0, v_in=11.1, motor_current=2.5, duty=0.1, tachometer=77, temp_fet=41.5
+)
+WAIT = 5.0  # generous: the machine is shared
+
+
+def constant(now_ns: int, command: MotorCommand) -> MotorState:
+    return STATE
+
+
+@contextlib.asynccontextmanager
+async def powered(tmp_path, firmware=(6, 2)) -> AsyncIterator[FakeVesc]:
+    # Not a fixture: the lingering-task check runs before fixtures are torn down.
+    device = FakeVesc(tmp_path / "vesc", firmware, constant)
+    await device.start()
+    try:
+        yield device
+    finally:
+        await device.close()
+
+
+def driver_for(fake: FakeVesc, **kwargs: object) -> VescDriver:
+    return VescDriver(VescConfig(port=str(fake.path)), CAR, **kwargs)  # type: ignore[arg-type]
+
+
+@contextlib.asynccontextmanager
+async def running(driver: VescDriver) -> AsyncIterator[asyncio.Task[None]]:
+    task = asyncio.create_task(driver.run())
+    try:
+        yield task
+    finally:
+        await driver.stop()
+        await asyncio.wait_for(task, WAIT)  # returns: never raises out of its task
+
+
+async def eventually(predicate: Callable[[], bool], timeout: float = WAIT) -> None:
+    async def poll() -> None:
+        # Health has no change event to wait on: poll it, under a generous deadline.
+        while not predicate():  # noqa: ASYNC110
+            await asyncio.sleep(0.01)
+
+    await asyncio.wait_for(poll(), timeout)
+
+
+async def odometry(driver: VescDriver, predicate: Callable[[Odometry], bool] = lambda o: True):
+    async def first() -> Odometry:
+        async for odom in driver.topic.subscribe():
+            if predicate(odom):
+                return odom
+        raise AssertionError("unreachable")
+
+    return await asyncio.wait_for(first(), WAIT)
+
+
+@contextlib.asynccontextmanager
+async def commanding(driver: VescDriver, speed: float, curvature: float) -> AsyncIterator[None]:
+    """Call set_command at 40 Hz, as the runtime's control loop does."""
+
+    async def loop() -> None:
+        while True:
+            driver.set_command(speed, curvature)
+            await asyncio.sleep(0.025)
+
+    task = asyncio.create_task(loop())
+    try:
+        yield
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+
+def motor_frames(fake: FakeVesc) -> list[tuple[int, vesc.Message]]:
+    return [
+        (r.t_ns, r.message)
+        for r in fake.received
+        if isinstance(r.message, vesc.SetRpm | vesc.SetCurrentBrake)
+    ]
+
+
+# --- handshake -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("firmware", "text"), [((6, 2), "6.02"), ((3, 6), "3.06"), ((2, 18), "2.18")]
+)
+async def test_handshake_picks_ids_and_layout_of_the_firmware(tmp_path, firmware, text) -> None:
+    async with powered(tmp_path, firmware) as fake:
+        driver = driver_for(fake)
+        async with running(driver), commanding(driver, 1.0, 0.5):
+            odom = await odometry(driver)
+            await fake.wait_until(lambda: fake.servo is not None and fake.rpm is not None)
+        assert driver.firmware == fake.firmware
+        assert driver.health.detail["firmware"] == text
+        if fake.firmware >= (3, 0):
+            assert driver.health.detail["hardware"] == "60"
+        # Values parsed in the firmware's layout: every field where the fake put it.
+        assert (odom.erpm, odom.speed, odom.v_in, odom.fault) == (5536.0, 1.0, 11.1, 0)
+        assert (odom.duty, odom.motor_current, odom.tachometer, odom.temp_fet) == (
+            0.1,
+            2.5,
+            77,
+            41.5,
+        )
+        # Commands under the firmware's ids: the servo was heard as a servo, nothing unknown.
+        assert fake.servo == pytest.approx(ACK.to_servo(0.5), abs=1e-3)
+        assert fake.rpm == 5536
+        assert not [name for name in fake.counts if name.startswith("Packet")]
+        assert driver.health.error_kinds == {}
+
+
+async def test_handshake_retries_an_unanswered_fw_version(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        fake.stall()
+        driver = driver_for(fake)
+        async with running(driver):
+            await fake.wait_until(lambda: fake.counts["GetFwVersion"] >= 2)
+            fake.resume()
+            await odometry(driver)
+        assert driver.health.connected
+
+
+async def test_missing_port_is_reported_not_raised(tmp_path) -> None:
+    driver = VescDriver(VescConfig(port=str(tmp_path / "absent")), CAR)
+    async with running(driver):
+        await eventually(lambda: driver.health.error_kinds.get("DeviceNotFound", 0) >= 1)
+    assert not driver.health.connected
+
+
+# --- streaming ------------------------------------------------------------------------------
+
+
+async def test_commands_stream_steadily_at_the_command_rate(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        async with running(driver), commanding(driver, 1.0, 0.0):
+            await fake.wait_until(lambda: fake.rpm is not None)
+            start = len(fake.received)
+            await asyncio.sleep(0.5)
+            window = list(fake.received)[start:]
+        rpm = [r for r in window if isinstance(r.message, vesc.SetRpm)]
+        servo = [r for r in window if isinstance(r.message, vesc.SetServoPos)]
+        # 50 Hz for 0.5 s is 25; at least 20 Hz (10) however loaded the machine, at most ~50 Hz.
+        assert 10 <= len(rpm) <= 40
+        assert abs(len(servo) - len(rpm)) <= 1
+        assert {r.message for r in rpm} == {vesc.SetRpm(5536)}
+        assert {r.message for r in servo} == {vesc.SetServoPos(0.5)}
+        gaps = [b.t_ns - a.t_ns for a, b in itertools.pairwise(rpm)]
+        assert max(gaps) < 500_000_000  # half the firmware timeout: it never comes close
+
+
+async def test_odometry_streams_at_the_poll_rate(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        got: list[Odometry] = []
+        async with running(driver):
+            await odometry(driver)
+            driver.topic.add_listener(got.append)
+            await asyncio.sleep(0.5)
+        assert 10 <= len(got) <= 40  # 50 Hz for 0.5 s is 25
+        assert all(o.speed == 1.0 and o.v_in == 11.1 for o in got)
+        stamps = [o.t_host_ns for o in got]
+        assert stamps == sorted(stamps)
+        assert driver.health.messages >= len(got)
+
+
+async def test_on_command_sent_and_last_sent(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        sent: list[tuple[int, int, float]] = []
+        driver = driver_for(
+            fake, on_command_sent=lambda t, erpm, servo: sent.append((t, erpm, servo))
+        )
+        async with running(driver), commanding(driver, 2.0, -0.5):
+            await fake.wait_until(lambda: fake.rpm is not None)
+            await eventually(lambda: len(sent) >= 3)
+            last = driver.last_sent
+        assert isinstance(last, SentCommand)
+        assert (last.erpm, last.brake) == (ACK.to_erpm(2.0), False)
+        assert last.servo == ACK.to_servo(-0.5)
+        assert (ACK.to_erpm(2.0), ACK.to_servo(-0.5)) in [(e, s) for _, e, s in sent]
+        assert [t for t, _, _ in sent] == sorted(t for t, _, _ in sent)
+
+
+async def test_a_stop_is_a_brake_with_the_steering_kept(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        async with running(driver), commanding(driver, 0.0, 0.8):
+            await fake.wait_until(lambda: fake.command == MotorCommand("brake", 20.0))
+            await fake.wait_until(lambda: fake.servo is not None)
+        assert fake.servo == pytest.approx(ACK.to_servo(0.8), abs=1e-3)
+        assert fake.rpm is None  # never SET_RPM, not even 0 or the offset
+        assert driver.last_sent is not None
+        assert driver.last_sent.brake
+
+
+async def test_non_finite_command_brakes_and_is_counted(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        async with running(driver):
+            driver.set_command(1.0, 0.0)
+            await fake.wait_until(lambda: fake.command == MotorCommand("rpm", 5536))
+            driver.set_command(math.nan, 0.0)
+            await fake.wait_until(lambda: fake.command == MotorCommand("brake", 20.0))
+            driver.set_command(1.0, math.inf)
+        assert driver.health.error_kinds["non_finite_command"] == 2
+
+
+async def test_a_command_nobody_refreshes_turns_into_a_brake(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake, command_timeout_s=0.2)
+        async with running(driver):
+            driver.set_command(1.0, 0.0)
+            await fake.wait_until(lambda: fake.command == MotorCommand("rpm", 5536))
+            await fake.wait_until(lambda: fake.command == MotorCommand("brake", 20.0))
+        assert driver.health.error_kinds["stale_command"] == 1
+
+
+async def test_fault_code_is_surfaced(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        async with running(driver):
+            await odometry(driver)
+            fake.set_fault(vesc.FaultCode.ABS_OVER_CURRENT)
+            odom = await odometry(driver, lambda o: o.fault != 0)
+            await odometry(driver)
+            await odometry(driver)
+            assert odom.fault == 4
+            assert driver.health.detail["fault"] == "ABS_OVER_CURRENT"
+            assert driver.health.error_kinds["fault_ABS_OVER_CURRENT"] == 1  # once, not per reply
+            fake.set_fault(None)
+            await odometry(driver, lambda o: o.fault == 0)
+            assert driver.health.detail["fault"] == "NONE"
+
+
+# --- stopping -------------------------------------------------------------------------------
+
+
+async def test_stop_brakes_then_goes_silent_and_the_firmware_releases(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        task = asyncio.create_task(driver.run())
+        async with commanding(driver, 1.0, 0.0):
+            await fake.wait_until(lambda: fake.rpm == 5536)
+            await driver.stop()
+        await asyncio.wait_for(task, WAIT)
+        await fake.wait_until(lambda: fake.command == MotorCommand("brake", 20.0))
+        heard = len(fake.received)
+        _, last = motor_frames(fake)[-1]
+        assert last == vesc.SetCurrentBrake(20.0)
+        assert driver.last_sent is not None
+        assert driver.last_sent.brake
+        await fake.wait_until(lambda: fake.timed_out, timeout=WAIT)  # ~1 s after the brake
+        assert fake.command == RELEASED
+        assert len(fake.received) == heard  # nothing was sent after the brake
+
+
+async def test_cancelling_run_also_brakes(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        task = asyncio.create_task(driver.run())
+        async with commanding(driver, 1.0, 0.0):
+            await fake.wait_until(lambda: fake.rpm == 5536)
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+        await fake.wait_until(lambda: fake.command == MotorCommand("brake", 20.0))
+
+
+async def test_stop_before_run_and_run_after_stop_return_at_once() -> None:
+    driver = VescDriver(VescConfig(port="/nonexistent/vesc"), CAR)
+    await driver.stop()
+    await asyncio.wait_for(driver.run(), WAIT)
+
+
+def test_command_rate_below_20_hz_is_refused() -> None:
+    with pytest.raises(ValueError, match="command_rate_hz"):
+        VescDriver(VescConfig(command_rate_hz=10.0), CAR)
+
+
+# --- faults and recovery --------------------------------------------------------------------
+
+
+async def test_stall_times_out_and_reconnects(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        async with running(driver) as task:
+            await odometry(driver)
+            fake.stall()
+            await eventually(lambda: driver.health.error_kinds.get("DeviceTimeout", 0) >= 1)
+            fake.resume()
+            await eventually(lambda: driver.health.connected)
+            await odometry(driver)
+            assert not task.done()
+        assert driver.health.reconnects >= 1
+        assert fake.counts["GetFwVersion"] >= 2
+
+
+async def test_garbage_and_bit_flips_are_counted_never_published(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        got: list[Odometry] = []
+        async with running(driver):
+            await odometry(driver)
+            driver.topic.add_listener(got.append)
+            for _ in range(5):
+                before = fake.replies
+                fake.inject_garbage(200)
+                fake.flip_bits(2)
+                await fake.wait_until(lambda before=before: fake.replies >= before + 2)
+                await odometry(driver)
+            await eventually(lambda: len(got) >= 20)
+            unpublished = fake.replies - 1 - driver.health.messages  # 1: the FW_VERSION reply
+        assert all(
+            (o.erpm, o.v_in, o.fault, o.duty, o.tachometer) == (5536.0, 11.1, 0, 0.1, 77)
+            for o in got
+        )
+        assert unpublished >= 10  # the ten flipped replies (and any the garbage hit)
+        kinds = driver.health.error_kinds
+        assert kinds.get("bad_crc", 0) + kinds.get("bad_frame", 0) >= 1
+        assert kinds["dropped_bytes"] >= 5
+        # Every garbage byte is dropped, but the last burst may still sit behind a false start.
+        assert driver.dropped_bytes >= 4 * 200
+        assert kinds.get("DeviceTimeout", 0) == 0  # the stream went on through it
+
+
+async def test_unplug_then_replug_recovers_by_itself(tmp_path) -> None:
+    async with powered(tmp_path) as fake:
+        driver = driver_for(fake)
+        async with running(driver) as task, commanding(driver, 1.0, 0.0):
+            await odometry(driver)
+            await fake.unplug()
+            await eventually(lambda: not driver.health.connected)
+            await asyncio.sleep(0.2)  # the driver retries against a missing path meanwhile
+            await fake.replug()
+            unplugged_at = fake.clock()
+            odom = await odometry(driver, lambda o: o.t_host_ns > unplugged_at)
+            await fake.wait_until(
+                lambda: fake.rpm_t_ns is not None and fake.rpm_t_ns > unplugged_at
+            )
+            assert odom.speed == 1.0
+            assert not task.done()
+        kinds = driver.health.error_kinds
+        assert kinds.get("LinkLost", 0) >= 1
+        assert driver.health.reconnects >= 1
