@@ -248,9 +248,10 @@ class FakeVesc:
 
     async def close(self) -> None:
         """Power off: stop serving and remove the pty and its link."""
-        for task in self._tasks:
+        tasks = list(self._tasks)
+        for task in tasks:
             task.cancel()
-        for task in list(self._tasks):
+        for task in tasks:
             with contextlib.suppress(asyncio.CancelledError):
                 await task
         self._port.close()
