@@ -32,7 +32,6 @@ import asyncio
 import dataclasses
 import logging
 import math
-import termios
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,7 +39,7 @@ from typing import Final
 
 from automata.config import CarConfig, VescConfig
 from automata.drivers.ackermann import Ackermann
-from automata.drivers.errors import DeviceTimeout, DriverError, LinkLost
+from automata.drivers.errors import DeviceTimeout, DriverError
 from automata.drivers.health import Health
 from automata.drivers.reconnect import keep_connected
 from automata.drivers.serial_link import SerialLink
@@ -103,29 +102,6 @@ class _Target:
 
 
 _NO_STATS = codec.DecoderStats()
-
-
-class _Vmin1Link(SerialLink):
-    """SerialLink with VMIN=1 on the tty (a workaround until SerialLink.open does it).
-
-    pyserial's timeout=0 leaves VMIN=0, under which a non-blocking read of an idle tty
-    returns b"" rather than EAGAIN, and SerialLink takes b"" for a vanished device. With
-    VMIN=1 an idle read raises EAGAIN and b"" only comes from a hangup.
-    """
-
-    def open(self) -> None:
-        super().open()
-        ser = self._serial
-        if ser is None:  # pragma: no cover - super().open() either set it or raised
-            return
-        try:
-            attrs = termios.tcgetattr(ser.fileno())
-            attrs[6][termios.VMIN] = 1
-            attrs[6][termios.VTIME] = 0
-            termios.tcsetattr(ser.fileno(), termios.TCSANOW, attrs)
-        except termios.error as e:
-            self.close()
-            raise LinkLost(f"{self.port}: cannot set VMIN: {e}") from e
 
 
 class VescDriver:
@@ -223,7 +199,7 @@ class VescDriver:
     # --- one connection ----------------------------------------------------------------
 
     async def _session(self) -> None:
-        link = _Vmin1Link(self.cfg.port, self.cfg.baud)
+        link = SerialLink(self.cfg.port, self.cfg.baud)
         link.open()
         decoder = codec.Decoder("host")
         self._seen = _NO_STATS
