@@ -37,7 +37,8 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     # Only coroutine tests have a loop to check; sync tests must not get one made for them.
     for item in items:
         if item.get_closest_marker("asyncio") is not None and isinstance(item, pytest.Function):
-            item.fixturenames.append("verify_no_lingering_tasks")
+            # First in, last out: it checks after every other fixture has been torn down.
+            item.fixturenames.insert(0, "verify_no_lingering_tasks")
 
 
 @pytest.fixture
