@@ -3,10 +3,10 @@
 As the paper's operators did: a failure is attributed to the nearest turn label, and the car is
 put back on the path after that turn, at rest, heading along the path, and the lap goes on.
 "Nearest" is measured along the path (between the car's and the labels' projections onto it),
-not straight across: on the backyard track the exit of the T6 hairpin (node 13) is nearer the
-T1 label across the infield than the T6 label along the road. "After the turn" is the middle
-of the path between that turn's label and the next one: past every wall of the turn, well
-before the next.
+not straight across: on the backyard track node 13, where the T6 hairpin hands over to T7, is
+nearer the T1 label straight across the infield than any label along the road. "After the
+turn" is the middle of the longest straight piece between that turn's label and the next one
+(``restart_after``).
 """
 
 from __future__ import annotations

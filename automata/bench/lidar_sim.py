@@ -26,9 +26,11 @@ BEAM_ANGLES.setflags(write=False)
 
 MIN_RANGE = 0.02  # m, the UST-10LX's DMIN
 MAX_RANGE = 30.0  # m, its DMAX
+_NOISE_SCANS = 64  # range noise drawn for this many scans at once (the draw has a fixed cost)
 _SPAN_SLACK = 1e-6  # of a beam step: a beam on a shared wall end is tested against both walls
 
-_BEAM_ANGLES_64 = (np.arange(N_BEAMS) - 540) * ANGLE_STEP
+_BEAM_COS = np.cos((np.arange(N_BEAMS) - 540) * ANGLE_STEP)
+_BEAM_SIN = np.sin((np.arange(N_BEAMS) - 540) * ANGLE_STEP)
 
 
 class LidarSim:
@@ -53,64 +55,64 @@ class LidarSim:
         self._noise_sd = noise_sd
         self._max_range = max_range
         self._one_sided = one_sided
+        self._noise = np.zeros((0, N_BEAMS))
+        self._noise_k = 0
 
     def true_ranges(self, x: float, y: float, theta: float) -> npt.NDArray[np.float64]:
         """Exact distance along each beam to the nearest wall (inf: none), base pose given."""
-        sx = x + self.mount_x * math.cos(theta)
-        sy = y + self.mount_x * math.sin(theta)
+        c, s = math.cos(theta), math.sin(theta)
+        sx = x + self.mount_x * c
+        sy = y + self.mount_x * s
         out = np.full(N_BEAMS, np.inf)
         if len(self._a) == 0:
             return out
-        ax = self._a[:, 0] - sx
-        ay = self._a[:, 1] - sy
-        ex, ey = self._e[:, 0], self._e[:, 1]
+        # Walls in the sensor frame, so the beam directions are constants.
+        wx = self._a[:, 0] - sx
+        wy = self._a[:, 1] - sy
+        ax = c * wx + s * wy
+        ay = c * wy - s * wx
+        ex = c * self._e[:, 0] + s * self._e[:, 1]
+        ey = c * self._e[:, 1] - s * self._e[:, 0]
         if self._one_sided:
             facing = np.flatnonzero(ax * ey - ay * ex > 0.0)  # sensor left of a->b
             ax, ay, ex, ey = ax[facing], ay[facing], ex[facing], ey[facing]
-        ang_a = np.arctan2(ay, ax) - theta
-        ang_b = np.arctan2(ay + ey, ax + ex) - theta
-        ang_a = (ang_a + math.pi) % (2.0 * math.pi) - math.pi
+        m = len(ax)
+        ang = np.arctan2(np.concatenate((ay, ay + ey)), np.concatenate((ax, ax + ex)))
+        ang_a, ang_b = ang[:m], ang[m:]
         sweep = (ang_b - ang_a + math.pi) % (2.0 * math.pi) - math.pi  # < pi: a wall, not a ring
-        lo = np.where(sweep >= 0.0, ang_a, ang_a + sweep)
-        hi = lo + np.abs(sweep)
-        # lo is in [-2pi, pi); the interval may also reappear one turn up or down.
-        segs = []
-        firsts = []
-        counts = []
-        for shift in (-2.0 * math.pi, 0.0, 2.0 * math.pi):
-            i0 = np.ceil((lo + shift - FIRST_ANGLE) / ANGLE_STEP - _SPAN_SLACK)
-            i1 = np.floor((hi + shift - FIRST_ANGLE) / ANGLE_STEP + _SPAN_SLACK)
-            i0 = np.maximum(i0, 0.0).astype(np.intp)
-            i1 = np.minimum(i1, N_BEAMS - 1.0).astype(np.intp)
-            n = i1 - i0 + 1
-            hit = np.flatnonzero(n > 0)
-            segs.append(hit)
-            firsts.append(i0[hit])
-            counts.append(n[hit])
-        seg = np.concatenate(segs)
-        count = np.concatenate(counts)
+        lo = np.where(sweep >= 0.0, ang_a, ang_b)  # in (-pi, pi]
+        hi = lo + np.abs(sweep)  # below lo + pi; past pi it comes round behind to -pi
+        i0 = np.maximum(np.ceil((lo - FIRST_ANGLE) / ANGLE_STEP - _SPAN_SLACK), 0.0)
+        i1 = np.minimum(np.floor((hi - FIRST_ANGLE) / ANGLE_STEP + _SPAN_SLACK), N_BEAMS - 1.0)
+        j1 = np.floor((hi - 2.0 * math.pi - FIRST_ANGLE) / ANGLE_STEP + _SPAN_SLACK)
+        first = np.concatenate((i0, np.zeros(m))).astype(np.intp)
+        count = np.maximum(np.concatenate((i1 - i0, j1)) + 1.0, 0.0).astype(np.intp)
         total = int(count.sum())
         if total == 0:
             return out
-        first = np.concatenate(firsts)
+        seg = np.repeat(np.concatenate((np.arange(m), np.arange(m))), count)
         starts = np.cumsum(count) - count
-        pair_seg = np.repeat(seg, count)
         beam = np.repeat(first - starts, count) + np.arange(total)
-        phi = _BEAM_ANGLES_64[beam] + theta
-        dx, dy = np.cos(phi), np.sin(phi)
-        pex, pey = ex[pair_seg], ey[pair_seg]
-        pax, pay = ax[pair_seg], ay[pair_seg]
+        dx, dy = _BEAM_COS[beam], _BEAM_SIN[beam]
+        pex, pey = ex[seg], ey[seg]
+        pax, pay = ax[seg], ay[seg]
         denom = dx * pey - dy * pex
         with np.errstate(divide="ignore", invalid="ignore"):
             r = (pax * pey - pay * pex) / denom
             t = (pax * dy - pay * dx) / denom
-        ok = (r > 0.0) & (t >= -1e-9) & (t <= 1.0 + 1e-9) & np.isfinite(r)
+        ok = (r > 0.0) & (t >= -1e-9) & (t <= 1.0 + 1e-9)
         np.minimum.at(out, beam[ok], r[ok])
         return out
 
     def ranges(self, x: float, y: float, theta: float) -> npt.NDArray[np.float32]:
         """What the sensor reports: noisy, in whole millimetres, NaN for no return."""
         true = self.true_ranges(x, y, theta)
-        noisy = np.round(true + self._noise_sd * self._rng.standard_normal(N_BEAMS), 3)
+        if self._noise_k >= len(self._noise):
+            self._noise = self._noise_sd * self._rng.standard_normal((_NOISE_SCANS, N_BEAMS))
+            self._noise_k = 0
+        noisy = true + self._noise[self._noise_k]
+        self._noise_k += 1
+        noisy = np.round(noisy, 3)
         noisy[(true > self._max_range) | (noisy < MIN_RANGE)] = np.nan
-        return noisy.astype(np.float32)
+        out: npt.NDArray[np.float32] = noisy.astype(np.float32)
+        return out

@@ -197,12 +197,13 @@ class Simulator:
         h = self._h
         s = self.state
         terrain = self.terrain
+        queue = self._queue
         for _ in range(n):
-            self._now_ns += self._h_ns
-            self._tick += 1
-            queue = self._queue
+            # A command acts from the first physics step that starts at or after it is due.
             while queue and queue[0][0] <= self._now_ns:
                 _, self._speed_cmd, self._steer_cmd = queue.popleft()
+            self._now_ns += self._h_ns
+            self._tick += 1
             if self._bump_k >= len(self._bumps):
                 self._bumps = self._car_rng.standard_normal(_NOISE_BLOCK).tolist()
                 self._bump_k = 0
@@ -294,7 +295,8 @@ class Simulator:
         )
 
     def odometry(self) -> Odometry:
-        """VESC telemetry now. ERPM = gain * wheel speed + offset (the odometry's inverse), 0 at rest."""
+        """VESC telemetry now: ERPM = gain * wheel speed + offset (the odometry's inverse), or 0
+        at rest."""
         cc = self._car_config
         s = self.state
         w = s.wheel_speed

@@ -189,8 +189,8 @@ def _grid(layout: TerrainLayout) -> tuple[npt.NDArray[np.float64], npt.NDArray[n
     x0, y0, x1, y1 = layout.bounds
     if not (x1 > x0 and y1 > y0 and layout.cell > 0):
         raise ValueError(f"terrain {layout.name!r}: empty bounds or cell")
-    nx = math.ceil((x1 - x0) / layout.cell)
-    ny = math.ceil((y1 - y0) / layout.cell)
+    nx = math.ceil((x1 - x0) / layout.cell - 1e-9)  # 11.0 / 0.1 is 110.00000000000001
+    ny = math.ceil((y1 - y0) / layout.cell - 1e-9)
     xs = x0 + (np.arange(nx) + 0.5) * layout.cell
     ys = y0 + (np.arange(ny) + 0.5) * layout.cell
     gx, gy = np.meshgrid(xs, ys, indexing="ij")

@@ -16,7 +16,7 @@ path) that assumes ideal kinematics, 2 laps x 3 seeds on the backyard terrain: a
 failed 0 of 48 turns, at 1.8 m/s 1, at 2.0 m/s 11, at 2.5 m/s 32 (T4-T7 nearly always),
 mostly by understeering into the outer wall; the same controller with a known understeer
 correction failed 0 at 2.0 m/s. 0.9 m made 1.6 m/s fail; 1.1 m changed little
-(tests/bench/test_track_difficulty.py keeps the 1.6 and 2.5 m/s ends of this).
+(tests/bench/test_sim_track_difficulty.py keeps the 1.6 and 2.5 m/s ends of this).
 
 Walls are straight segments (arcs are split into pieces of at most ``ARC_STEP_RAD``) in one
 array ``walls`` of shape (M, 4): ax, ay, bx, by, in metres in the map frame, each oriented so
@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,7 +133,7 @@ class Track:
         lengths = np.hypot(legs[:, 0], legs[:, 1])
         if np.any(lengths < _MIN_LEG_M):
             i = int(np.argmin(lengths))
-            raise TrackError(f"lap[{i}]: repeats the previous node (a leg of zero length)")
+            raise TrackError(f"lap[{i + 1}]: repeats the previous node (a leg of zero length)")
         cumulative = np.concatenate(([0.0], np.cumsum(lengths)))
         centre = smoothed_centre(pts, smoothing)
         walls = _corridor_walls([pts, centre], corridor_width / 2.0)
@@ -369,85 +369,105 @@ def _segment_distance(px: FloatArray, py: FloatArray, legs: Legs) -> FloatArray:
     return dist
 
 
+Curve = Callable[[FloatArray], FloatArray]  # t in [0, 1] (n,) -> points (n, 2)
+
+
 def _corridor_walls(paths: list[FloatArray], half: float) -> FloatArray:
-    """The boundary of {p : dist(p, any of the closed paths) <= half} as segments."""
+    """The boundary of {p : dist(p, any of the closed paths) <= half} as segments.
+
+    Candidate boundary pieces are the legs' offset lines and, at each corner, the arc around
+    the vertex on the outer side. A piece is kept where it is not inside another leg's
+    corridor; where it enters one, the cut is placed exactly (``_kept_spans``), so walls meet
+    without gaps a ray could slip through.
+    """
     every = _legs_of(*paths)
-    keep_tol = half * (1.0 - 1e-6)
+    tol = half * (1.0 - 1e-6)
     walls: list[FloatArray] = []
     for pts in paths:
         n_legs = len(pts) - 1
         legs = np.diff(pts, axis=0)
-        unit = legs / np.hypot(legs[:, 0], legs[:, 1])[:, None]
+        lengths = np.hypot(legs[:, 0], legs[:, 1])
+        unit = legs / lengths[:, None]
         normal = np.stack([-unit[:, 1], unit[:, 0]], axis=1)  # left of the driving direction
         for i in range(n_legs):
-            a, b = pts[i], pts[i + 1]
-            n_pieces = max(1, math.ceil(float(np.hypot(*(b - a))) / _CLIP_STEP_M))
-            t = (np.arange(n_pieces) + 0.5) / n_pieces
             for side in (1.0, -1.0):
-                off = side * half * normal[i]
-                mx = a[0] + off[0] + t * (b[0] - a[0])
-                my = a[1] + off[1] + t * (b[1] - a[1])
-                kept = _segment_distance(mx, my, every) >= keep_tol
                 # Oriented with the corridor on the left: the left wall runs against the path.
-                p, q = (b + off, a + off) if side > 0 else (a + off, b + off)
-                walls.extend(_runs(kept[::-1] if side > 0 else kept, p, q, every, keep_tol))
+                off = side * half * normal[i]
+                p, q = (
+                    (pts[i + 1] + off, pts[i] + off)
+                    if side > 0
+                    else (pts[i] + off, pts[i + 1] + off)
+                )
+                for t0, t1 in _kept_spans(_line(p, q), float(lengths[i]), every, tol):
+                    a, b = p + (q - p) * t0, p + (q - p) * t1
+                    walls.append(np.array([[a[0], a[1], b[0], b[1]]]))
         for i in range(n_legs):
             # The outer side of the corner at the vertex ending leg i: an arc around the
             # vertex from this leg's normal to the next one's, on the side the path turns from.
             j = (i + 1) % n_legs
-            v = pts[i + 1]
             cross = unit[i, 0] * unit[j, 1] - unit[i, 1] * unit[j, 0]
             turn = math.atan2(float(cross), float(unit[i] @ unit[j]))
             if abs(turn) < 1e-9:
                 continue
             side = -1.0 if turn > 0 else 1.0  # left turn: the outer wall is on the right
             start = math.atan2(side * normal[i, 1], side * normal[i, 0])
-            n_pieces = max(1, math.ceil(abs(turn) / ARC_STEP_RAD))
-            ang = start + turn * np.arange(n_pieces + 1) / n_pieces
-            ex = v[0] + half * np.cos(ang)
-            ey = v[1] + half * np.sin(ang)
-            mid = start + turn * (np.arange(n_pieces) + 0.5) / n_pieces
-            mx, my = v[0] + half * np.cos(mid), v[1] + half * np.sin(mid)
-            kept = _segment_distance(mx, my, every) >= keep_tol
-            for k in np.flatnonzero(kept):
-                if turn > 0:  # counter-clockwise around the vertex: the corridor is on the left
-                    walls.append(np.array([[ex[k], ey[k], ex[k + 1], ey[k + 1]]]))
-                else:
-                    walls.append(np.array([[ex[k + 1], ey[k + 1], ex[k], ey[k]]]))
+            # Counter-clockwise around the vertex keeps the corridor on the left.
+            a0, sweep = (start, turn) if turn > 0 else (start + turn, -turn)
+            arc = _arc(pts[i + 1], half, a0, sweep)
+            for t0, t1 in _kept_spans(arc, half * sweep, every, tol):
+                n = max(1, math.ceil((t1 - t0) * sweep / ARC_STEP_RAD))
+                ends = arc(t0 + (t1 - t0) * np.arange(n + 1) / n)
+                walls.append(np.concatenate((ends[:-1], ends[1:]), axis=1))
     return np.concatenate(walls, axis=0) if walls else np.zeros((0, 4))
 
 
-def _runs(
-    kept: npt.NDArray[np.bool_], a: FloatArray, b: FloatArray, legs: Legs, tol: float
-) -> list[FloatArray]:
-    """The kept pieces of the wall a-b (cut in len(kept) pieces), merged into maximal walls.
+def _line(p: FloatArray, q: FloatArray) -> Curve:
+    def at(t: FloatArray) -> FloatArray:
+        out: FloatArray = p[None, :] + (q - p)[None, :] * t[:, None]
+        return out
 
-    A run's end inside a-b is moved to where the wall leaves the corridor of another leg
-    (found by bisection), so the two walls of an inner corner meet without a gap.
+    return at
+
+
+def _arc(centre: FloatArray, radius: float, a0: float, sweep: float) -> Curve:
+    def at(t: FloatArray) -> FloatArray:
+        ang = a0 + sweep * t
+        out: FloatArray = np.stack(
+            [centre[0] + radius * np.cos(ang), centre[1] + radius * np.sin(ang)], axis=1
+        )
+        return out
+
+    return at
+
+
+def _kept_spans(curve: Curve, length: float, legs: Legs, tol: float) -> list[tuple[float, float]]:
+    """The parameter intervals of ``curve`` that lie outside every leg's corridor.
+
+    Sampled every ``_CLIP_STEP_M``; an interval's end inside (0, 1) is refined to where the
+    curve crosses into a corridor (found by repeatedly sampling the bracket).
     """
-    n = len(kept)
-    out = []
+    n = max(1, math.ceil(length / _CLIP_STEP_M))
+    mid = (np.arange(n) + 0.5) / n
+    pts = curve(mid)
+    kept = _segment_distance(pts[:, 0], pts[:, 1], legs) >= tol
     edges = np.flatnonzero(np.diff(np.concatenate(([0], kept.astype(np.int8), [0]))))
+    spans = []
     for lo, hi in zip(edges[0::2], edges[1::2], strict=True):
-        t0 = 0.0 if lo == 0 else _crossing(a, b, (lo - 0.5) / n, (lo + 0.5) / n, legs, tol)
-        t1 = 1.0 if hi == n else _crossing(a, b, (hi + 0.5) / n, (hi - 0.5) / n, legs, tol)
-        p = a + (b - a) * t0
-        q = a + (b - a) * t1
-        out.append(np.array([[p[0], p[1], q[0], q[1]]]))
-    return out
+        t0 = 0.0 if lo == 0 else _crossing(curve, (lo - 0.5) / n, (lo + 0.5) / n, legs, tol)
+        t1 = 1.0 if hi == n else _crossing(curve, (hi + 0.5) / n, (hi - 0.5) / n, legs, tol)
+        spans.append((t0, t1))
+    return spans
 
 
-def _crossing(
-    a: FloatArray, b: FloatArray, t_out: float, t_in: float, legs: Legs, tol: float
-) -> float:
-    """The parameter between t_out (inside another corridor) and t_in where the wall emerges.
+def _crossing(curve: Curve, t_out: float, t_in: float, legs: Legs, tol: float) -> float:
+    """The parameter between t_out (inside a corridor) and t_in (outside) where it emerges.
 
-    Refines a bracket by sampling it (``_REFINE_POINTS`` at a time, ``_REFINE_ROUNDS`` times):
-    a few vectorised calls instead of dozens of scalar bisection steps.
+    Refines the bracket by sampling it (``_REFINE_POINTS`` at a time, ``_REFINE_ROUNDS``
+    times): a few vectorised calls instead of dozens of scalar bisection steps.
     """
     for _ in range(_REFINE_ROUNDS):
         t = np.linspace(t_out, t_in, _REFINE_POINTS)
-        p = a[None, :] + (b - a)[None, :] * t[:, None]
+        p = curve(t)
         inside = _segment_distance(p[:, 0], p[:, 1], legs) < tol
         k = int(np.flatnonzero(inside).max())  # t[0] is inside, t[-1] is not
         t_out, t_in = float(t[k]), float(t[k + 1])

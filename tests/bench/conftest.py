@@ -1,0 +1,18 @@
+"""Tracks are built once per session: cutting the corridor walls takes a noticeable fraction
+of a second, and every test only reads them."""
+
+from __future__ import annotations
+
+import pytest
+
+from automata.bench.track import TRACKS_DIR, Track, load_track
+
+
+@pytest.fixture(scope="session")
+def backyard_track() -> Track:
+    return load_track(TRACKS_DIR / "backyard_8turn.yaml")
+
+
+@pytest.fixture(scope="session")
+def indoor_track() -> Track:
+    return load_track(TRACKS_DIR / "indoor_4turn.yaml")
