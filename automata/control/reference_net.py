@@ -6,8 +6,10 @@ The same recipe as ``automata.learn.nets`` (which the car does not import: torch
   major), encoder W*6 -> 256 -> 256 -> 2; the 2-d embedding concatenated with the standardised
   desired (v, c); head 4 -> 32 -> 32 -> 2;
 - ablation f_A: standardised desired (v, c), head 2 -> 32 -> 32 -> 2;
-- ReLU after every hidden layer, none after an output; the head's output de-standardised with
-  the labels' mean and std.
+- ReLU after every hidden layer, none after an output; the head's output de-standardised
+  (out * out_std + out_mean): either the command itself, or (``residual``) a correction added
+  to the desired motion, command = desired + out * std + mean, as ``automata.learn.nets``
+  trains it (its ``correction_mean``/``correction_std``).
 
 Weights use the torch ``nn.Linear`` layout (weight [out, in], y = x W^T + b) and its
 state-dict names, so an exported model's weights can be checked here one to one. Computed in
@@ -32,7 +34,12 @@ PAPER_ENCODER = (IMU_WINDOW * len(IMU_CHANNELS), 256, 256, 2)
 PAPER_HEAD = (4, 32, 32, 2)
 ABLATION_HEAD = (2, 32, 32, 2)
 
-_NORM_FIELDS = ("imu_mean", "imu_std", "desired_mean", "desired_std", "command_mean", "command_std")
+_INPUT_FIELDS = ("imu_mean", "imu_std", "desired_mean", "desired_std")
+# State-dict names of the output scaling: of a residual correction, or of the command itself.
+_OUTPUT_FIELDS = {
+    True: ("correction_mean", "correction_std"),
+    False: ("command_mean", "command_std"),
+}
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -54,8 +61,9 @@ class IkdWeights:
     imu_std: F32
     desired_mean: F32  # [2]
     desired_std: F32
-    command_mean: F32  # [2]
-    command_std: F32
+    out_mean: F32  # [2]
+    out_std: F32
+    residual: bool = False  # command = desired + scaled output (else the scaled output)
     imu_window: int = IMU_WINDOW
 
     def __post_init__(self) -> None:
@@ -96,15 +104,29 @@ class IkdWeights:
                 for i in idx
             )
 
-        norm = {k: _f32(state[k]) for k in _NORM_FIELDS if k in state}
+        residual = _OUTPUT_FIELDS[True][0] in state
+        names = (*_INPUT_FIELDS, *_OUTPUT_FIELDS[residual])
+        norm = {k: _f32(state[k]) for k in names if k in state}
         if kind == "ablation":
             norm.setdefault("imu_mean", np.zeros(len(IMU_CHANNELS), np.float32))
             norm.setdefault("imu_std", np.ones(len(IMU_CHANNELS), np.float32))
-        missing = [k for k in _NORM_FIELDS if k not in norm]
+        missing = [k for k in names if k not in norm]
         if missing:
             raise KeyError(f"state dict lacks {', '.join(missing)}")
-        encoder = layers("encoder") if kind == "learned" else ()
-        return cls(kind, encoder, layers("head"), imu_window=imu_window, **norm)
+        mean_key, std_key = _OUTPUT_FIELDS[residual]
+        return cls(
+            kind,
+            layers("encoder") if kind == "learned" else (),
+            layers("head"),
+            norm["imu_mean"],
+            norm["imu_std"],
+            norm["desired_mean"],
+            norm["desired_std"],
+            out_mean=norm[mean_key],
+            out_std=norm[std_key],
+            residual=residual,
+            imu_window=imu_window,
+        )
 
     @classmethod
     def random(
@@ -115,6 +137,7 @@ class IkdWeights:
         encoder: Sequence[int] = PAPER_ENCODER,
         head: Sequence[int] | None = None,
         imu_window: int = IMU_WINDOW,
+        residual: bool = False,
     ) -> IkdWeights:
         """Random weights as torch initialises a Linear (uniform +-1/sqrt(fan_in)), and a
         plausible scaling: the IMU at rest with vibration, (v, c) over the paper's ranges."""
@@ -142,8 +165,9 @@ class IkdWeights:
             imu_std=np.array([1.5, 1.2, 2.0, 0.3, 0.3, 0.8], np.float32),
             desired_mean=np.array([1.5, 0.0], np.float32),
             desired_std=np.array([0.87, 0.78], np.float32),
-            command_mean=np.array([1.6, 0.0], np.float32),
-            command_std=np.array([0.9, 0.8], np.float32),
+            out_mean=np.array([0.1, 0.0] if residual else [1.6, 0.0], np.float32),
+            out_std=np.array([0.3, 0.2] if residual else [0.9, 0.8], np.float32),
+            residual=residual,
             imu_window=imu_window,
         )
 
@@ -166,7 +190,8 @@ def forward(weights: IkdWeights, desired: npt.ArrayLike, imu: npt.ArrayLike | No
         embedding = _mlp(weights.encoder, x.reshape(x.shape[0], -1))
         z = np.concatenate([embedding, z], axis=1)
     out = _mlp(weights.head, z)
-    return out * weights.command_std.astype(np.float64) + weights.command_mean.astype(np.float64)
+    out = out * weights.out_std.astype(np.float64) + weights.out_mean.astype(np.float64)
+    return d + out if weights.residual else out
 
 
 def _mlp(layers: Sequence[Dense], x: F64) -> F64:

@@ -9,8 +9,9 @@ the outer rear corner swinging out for a point just beside the outer side). The 
 the arc length the base travels before that contact: r * (angle of the obstacle - angle of
 the contact point) about the centre. Exact for the rectangle, driving forward.
 
-Everything is vectorised over arcs x points: the hit test runs on the full matrix in float32
-(cheap comparisons of one affine expression), the angles only on the pairs that hit, in float64.
+Everything is vectorised over arcs x points: the hit test runs on the full matrix (one small
+matrix product and a comparison), the angles only on the pairs that hit; both in float32,
+which is exact to ~0.1 mm even for the 1 km radius that stands in for the straight line.
 """
 
 from __future__ import annotations
@@ -49,20 +50,21 @@ class FreePath:
 
     ``body`` is the bare car (points inside it are the car's own returns and are ignored);
     ``envelope`` is the car plus the safety margin, the shape that must not touch anything.
-    A point already inside the margin but outside the body gives a free path of 0 to every arc
-    that sweeps over it.
+    A point already inside the margin but outside the body gives every arc a free path of 0
+    (every arc's sweep covers the whole envelope).
     """
 
     __slots__ = (
         "_abs_r",
+        "_arc32",
         "_coef",
         "_feat",
         "_hit",
         "_q",
-        "_rear2",
         "_rfi2",
         "_rw2",
         "_sign",
+        "_swing_band",
         "body",
         "curvatures",
         "envelope",
@@ -108,8 +110,18 @@ class FreePath:
         self._coef = coef.astype(np.float32)
         self._rw2 = (r - w) ** 2  # the inner side's radius, squared
         self._rfi2 = self._rw2 + f * f  # the inner front corner's radius, squared
-        self._rear2 = envelope.rear**2
+        rear2 = envelope.rear**2
+        # Per arc, for the pair stage: r, side sign, inner front corner radius^2, inner side
+        # radius^2, w - r, outer side radius^2, outer rear corner radius^2.
+        rw_out2 = (r + w) ** 2
+        self._arc32 = tuple(
+            a.astype(np.float32)
+            for a in (r, self._sign, self._rfi2, self._rw2, w - r, rw_out2, rw_out2 + rear2)
+        )
         self.reach_sq = (horizon + math.hypot(f, w)) ** 2
+        # How far outside the outer side the rear corner swings at most (the sharpest arc).
+        r_min = float(np.min(r))
+        self._swing_band = math.sqrt((r_min + w) ** 2 + rear2) - (r_min + w) + 1e-3
         self._feat = np.empty((3, 0), dtype=np.float32)
         self._q = np.empty((c.size, 0), dtype=np.float32)
         self._hit = np.empty((c.size, 0), dtype=np.bool_)
@@ -125,18 +137,25 @@ class FreePath:
         out = np.full(n, self.horizon)
         if m == 0:
             return out
+        body, env = self.body, self.envelope
+        ay = np.abs(py)
+        in_env = (px >= -env.rear) & (px <= env.front) & (ay <= env.half_width)
+        in_body = (px >= -body.rear) & (px <= body.front) & (ay <= body.half_width)
+        if (in_env & ~in_body).any():
+            # Already within the margin: every arc sweeps over the whole envelope, so none
+            # may move at all.
+            out[:] = 0.0
+            return out
         if self._q.shape[1] != m:
             self._feat = np.empty((3, m), dtype=np.float32)
             self._q = np.empty((n, m), dtype=np.float32)
             self._hit = np.empty((n, m), dtype=np.bool_)
         a = px * px + py * py
-        # Out of reach within the horizon, NaN, or the car itself: a NaN column never hits.
-        drop = ~(a <= self.reach_sq) | self.body.contains(px, py)
-        band = self.envelope.contains(px, py)
         feat, q, hit = self._feat, self._q, self._hit
         feat[0] = -2.0 * py
         feat[1] = a
-        feat[2] = np.where(drop, np.nan, 1.0)
+        # Out of reach within the horizon, NaN, or the car itself: a NaN column never hits.
+        feat[2] = np.where((a <= self.reach_sq) & ~in_body, 1.0, np.nan)
         np.matmul(self._coef, feat, out=q)
         np.abs(q, out=q)
         np.less_equal(q, 1.0, out=hit)
@@ -145,36 +164,66 @@ class FreePath:
             return out
         arc = flat // m
         pt = flat - arc * m
-        r = self._abs_r[arc]
-        x_p = px[pt]
-        y_p = py[pt] * self._sign[arc]  # mirrored: every turn is a left turn
-        uy = y_p - r  # the point relative to the centre (0, r)
-        rho2 = x_p * x_p + uy * uy
+        # The pairs in float32 (as fast again as float64, and to ~0.1 mm at a 1 km radius).
+        r_t, sign_t, rfi2_t, rw2_t, wr_t, _, _ = self._arc32
+        r = r_t[arc]
+        x32 = px.astype(np.float32)
+        x_p = x32[pt]
+        uy = py.astype(np.float32)[pt] * sign_t[arc]  # mirrored: every turn is a left turn
+        uy -= r  # the point relative to the centre (0, r)
+        rho2 = x_p * x_p
+        rho2 += uy * uy
         # Nearer the centre than the inner front corner: the contact is on the inner side.
-        side = rho2 < self._rfi2[arc]
-        f = self.envelope.front
-        root = np.sqrt(np.maximum(rho2 - np.where(side, self._rw2[arc], f * f), 0.0))
-        cx = np.where(side, root, f)  # the contact point relative to the centre
-        cy = np.where(side, self.envelope.half_width - r, -root)
-        # Body points move counter-clockwise about the centre: the angle from contact to point.
-        theta = np.arctan2(cx * uy - cy * x_p, cx * x_p + cy * uy)
-        theta[theta < 0.0] += 2.0 * math.pi
-        # Between the outer side's radius and the outer rear corner's the body is two pieces:
-        # a point in the gap beside the outer side is first met by the rear piece swinging out.
-        rw = r + self.envelope.half_width
-        swing = np.flatnonzero((rho2 > rw * rw) & (rho2 <= rw * rw + self._rear2))
-        if swing.size:
-            rs, us, xs = rw[swing], uy[swing], x_p[swing]
-            lead = np.sqrt(rho2[swing] - rs * rs)  # the rear piece's leading edge is at -lead
-            swing_theta = np.arctan2(rs * xs - lead * us, -lead * xs - rs * us)
-            swing_theta[swing_theta < 0.0] += 2.0 * math.pi
-            theta[swing] = np.minimum(theta[swing], swing_theta)
+        side = rho2 < rfi2_t[arc]
+        f = np.float32(env.front)
+        root = rho2 - np.where(side, rw2_t[arc], f * f)
+        np.maximum(root, 0.0, out=root)
+        np.sqrt(root, out=root)
+        # Minus the contact point relative to the centre; body points move counter-clockwise
+        # about it, so the angle from contact to point is pi + atan2 of (-contact) x u, (-contact).u
+        # (in [0, 2 pi) without a wrap-around fix).
+        ncx = np.where(side, -root, -f)
+        ncy = np.where(side, -wr_t[arc], root)
+        theta = np.arctan2(ncx * uy - ncy * x_p, ncx * x_p + ncy * uy)
+        theta += np.float32(math.pi)
+        self._rear_swing(theta, arc, pt, x32, py, r, x_p, uy, rho2)
         length = r * theta
-        # Already within the margin: the arcs that sweep over the point cannot move at all.
-        length[band[pt]] = 0.0
         first = np.empty(arc.size, dtype=np.bool_)  # arcs come in order: where each starts
         first[0] = True
         np.not_equal(arc[1:], arc[:-1], out=first[1:])
         starts = np.flatnonzero(first)
         out[arc[starts]] = np.minimum(np.minimum.reduceat(length, starts), self.horizon)
         return out
+
+    def _rear_swing(
+        self,
+        theta: npt.NDArray[np.float32],
+        arc: npt.NDArray[np.intp],
+        pt: npt.NDArray[np.intp],
+        px: npt.NDArray[np.float32],
+        py: F64,
+        r: npt.NDArray[np.float32],
+        x_p: npt.NDArray[np.float32],
+        uy: npt.NDArray[np.float32],
+        rho2: npt.NDArray[np.float32],
+    ) -> None:
+        """Lower ``theta`` where the rear piece of the body meets the point first.
+
+        Between the outer side's radius and the outer rear corner's the body at a radius is two
+        pieces; a point in the gap beside the outer side is first met by the rear piece
+        swinging out. Such a point lies within ``rear`` of the axle lengthwise and just outside
+        the side: checked per point first, since there rarely is one.
+        """
+        env = self.envelope
+        near = (np.abs(px) <= env.rear) & (np.abs(py) <= env.half_width + self._swing_band)
+        if not near.any():
+            return
+        _, _, _, _, _, rw_out2_t, rrc2_t = self._arc32
+        swing = np.flatnonzero(near[pt] & (rho2 > rw_out2_t[arc]) & (rho2 <= rrc2_t[arc]))
+        if not swing.size:
+            return
+        rs, us, xs = r[swing] + np.float32(env.half_width), uy[swing], x_p[swing]
+        lead = np.sqrt(np.maximum(rho2[swing] - rs * rs, 0.0))  # the rear piece's edge: -lead
+        swing_theta = np.arctan2(rs * xs - lead * us, -lead * xs - rs * us)
+        swing_theta[swing_theta < 0.0] += np.float32(2.0 * math.pi)
+        theta[swing] = np.minimum(theta[swing], swing_theta)

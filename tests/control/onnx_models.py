@@ -93,10 +93,14 @@ def build_model(
         head_in = "z"
     inputs.append(helper.make_tensor_value_info(desired_name, TensorProto.FLOAT, [batch, 2]))
     raw = mlp("head", weights.head, head_in)
-    cs = const("command_std", weights.command_std)
-    cm = const("command_mean", weights.command_mean)
-    nodes.append(helper.make_node("Mul", [raw, cs], ["command_scaled"]))
-    nodes.append(helper.make_node("Add", ["command_scaled", cm], [output_name]))
+    cs = const("out_std", weights.out_std)
+    cm = const("out_mean", weights.out_mean)
+    nodes.append(helper.make_node("Mul", [raw, cs], ["out_scaled"]))
+    if weights.residual:
+        nodes.append(helper.make_node("Add", ["out_scaled", cm], ["correction"]))
+        nodes.append(helper.make_node("Add", [desired_name, "correction"], [output_name]))
+    else:
+        nodes.append(helper.make_node("Add", ["out_scaled", cm], [output_name]))
     graph = helper.make_graph(
         nodes,
         f"ikd_{weights.kind}",
@@ -134,6 +138,6 @@ def constant_weights(kind: mi.ModelKind, speed: float, curvature: float) -> IkdW
         w.imu_std,
         w.desired_mean,
         w.desired_std,
-        command_mean=np.array([speed, curvature], np.float32),
-        command_std=np.ones(2, np.float32),
+        out_mean=np.array([speed, curvature], np.float32),
+        out_std=np.ones(2, np.float32),
     )

@@ -21,10 +21,11 @@ def random_inputs(w: IkdWeights, rng: np.random.Generator, n: int) -> tuple[np.n
     return imu, desired.astype(np.float32)
 
 
+@pytest.mark.parametrize("residual", [False, True])
 @pytest.mark.parametrize("kind", ["learned", "ablation"])
-def test_onnxruntime_matches_the_numpy_reference(kind: str, tmp_path: Path) -> None:
+def test_onnxruntime_matches_the_numpy_reference(kind: str, residual: bool, tmp_path: Path) -> None:
     rng = np.random.default_rng(7)
-    w = IkdWeights.random(kind, rng)  # type: ignore[arg-type]
+    w = IkdWeights.random(kind, rng, residual=residual)  # type: ignore[arg-type]
     model = OnnxIkdModel(write_model(tmp_path / "m.onnx", w), kind)  # type: ignore[arg-type]
     imu, desired = random_inputs(w, rng, 200)
     want = forward(w, desired, imu if kind == "learned" else None)
@@ -52,9 +53,13 @@ def test_a_dynamic_batch_model_loads_and_agrees(tmp_path: Path) -> None:
         assert np.abs(np.array(got) - want[i]).max() <= TOLERANCE
 
 
-def test_state_dict_names_map_onto_the_reference() -> None:
+@pytest.mark.parametrize(
+    ("residual", "mean", "std"),
+    [(False, "command_mean", "command_std"), (True, "correction_mean", "correction_std")],
+)
+def test_state_dict_names_map_onto_the_reference(residual: bool, mean: str, std: str) -> None:
     rng = np.random.default_rng(9)
-    w = IkdWeights.random("learned", rng)
+    w = IkdWeights.random("learned", rng, residual=residual)
     state: dict[str, np.ndarray] = {}
     for prefix, layers in (("encoder", w.encoder), ("head", w.head)):
         for i, layer in enumerate(layers):  # nn.Sequential: Linear at 0, 2, 4; ReLU between
@@ -62,12 +67,13 @@ def test_state_dict_names_map_onto_the_reference() -> None:
             state[f"{prefix}.{2 * i}.bias"] = layer.bias
     for name in ("imu_mean", "imu_std", "desired_mean", "desired_std"):
         state[name] = getattr(w, name)
-    state["command_mean"], state["command_std"] = w.command_mean, w.command_std
+    state[mean], state[std] = w.out_mean, w.out_std
     again = IkdWeights.from_state_dict("learned", state)
+    assert again.residual is residual
     imu, desired = random_inputs(w, rng, 10)
     np.testing.assert_array_equal(forward(again, desired, imu), forward(w, desired, imu))
-    del state["command_std"]
-    with pytest.raises(KeyError, match="command_std"):
+    del state[std]
+    with pytest.raises(KeyError, match=std):
         IkdWeights.from_state_dict("learned", state)
 
 
@@ -77,8 +83,9 @@ def test_the_reference_is_the_network_the_training_box_trains() -> None:
 
     rng = np.random.default_rng(10)
     w = IkdWeights.random("learned", rng)
+    # Positional: the output scaling's field names are the training box's business.
     norm = Normalisation(
-        w.imu_mean, w.imu_std, w.desired_mean, w.desired_std, w.command_mean, w.command_std
+        w.imu_mean, w.imu_std, w.desired_mean, w.desired_std, w.out_mean, w.out_std
     )
     for net, kind in ((LearnedIKD(norm), "learned"), (AblationIKD(norm), "ablation")):
         state = {k: v.detach().numpy() for k, v in net.state_dict().items()}
@@ -108,4 +115,4 @@ def test_reference_rejects_inconsistent_weights() -> None:
 
 
 def _norm(w: IkdWeights) -> tuple[np.ndarray, ...]:
-    return (w.imu_mean, w.imu_std, w.desired_mean, w.desired_std, w.command_mean, w.command_std)
+    return (w.imu_mean, w.imu_std, w.desired_mean, w.desired_std, w.out_mean, w.out_std)

@@ -55,7 +55,7 @@ def test_closed_form_matches_sweeping_the_footprint(seed: int) -> None:
 def test_point_straight_ahead_is_hit_by_the_front_bumper() -> None:
     fp = FreePath([0.0], body=BODY, envelope=ENVELOPE, horizon=HORIZON)
     got = fp.compute(np.array([1.5]), np.array([0.0]))
-    assert got[0] == pytest.approx(1.5 - ENVELOPE.front, abs=1e-6)
+    assert got[0] == pytest.approx(1.5 - ENVELOPE.front, abs=1e-4)  # float32 pairs: 0.1 mm
 
 
 def test_point_beside_the_car_is_hit_by_the_inner_side_of_a_turn_towards_it() -> None:
@@ -92,7 +92,7 @@ def test_nan_points_and_own_body_returns_are_ignored() -> None:
     assert np.all(fp.compute(x, y) == HORIZON)
 
 
-def test_a_point_within_the_margin_blocks_the_arcs_that_sweep_it() -> None:
+def test_a_point_within_the_margin_blocks_every_arc() -> None:
     fp = FreePath(CURVATURES, body=BODY, envelope=ENVELOPE, horizon=HORIZON)
     got = fp.compute(np.array([BODY.front + 0.02]), np.array([0.0]))
     assert np.all(got == 0.0)
