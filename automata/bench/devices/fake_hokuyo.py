@@ -148,6 +148,8 @@ class FakeHokuyo:
         return self._port
 
     async def start(self) -> None:
+        """Listen and start the mirror; a ``source`` of the wrong shape raises ValueError."""
+        self._ranges()
         loop = asyncio.get_running_loop()
         self._counter_zero = loop.time()
         await self._listen()
@@ -162,6 +164,11 @@ class FakeHokuyo:
             pacer.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await pacer
+
+    async def stopped(self) -> None:
+        """Return once the mirror has stopped (it only does when ``source`` fails)."""
+        if self._pacer is not None:
+            await asyncio.wait({self._pacer})
 
     async def _listen(self) -> None:
         self._server = await asyncio.start_server(self._serve, self.host, self._port)
