@@ -79,7 +79,10 @@ class Baseline:
         "_angles",
         "_cos",
         "_free_path",
+        "_radius",
+        "_sign",
         "_sin",
+        "_straighter",
         "curvatures",
         "dt",
         "horizon",
@@ -96,6 +99,9 @@ class Baseline:
             -car.max_curvature, car.max_curvature, controller.samples
         )
         self.curvatures.flags.writeable = False
+        self._sign = np.where(self.curvatures < 0.0, -1.0, 1.0)
+        self._radius = 1.0 / np.maximum(np.abs(self.curvatures), _MIN_ABS_CURVATURE)
+        self._straighter = _STRAIGHTER_PREFERENCE * np.abs(self.curvatures)
         self.target_speed = min(controller.target_speed, car.max_speed)
         self.max_accel = car.max_accel
         self.max_decel = car.max_decel
@@ -134,11 +140,9 @@ class Baseline:
 
     def miss_distances(self, carrot_x: float, carrot_y: float) -> F64:
         """How close each arc passes the carrot (base frame), over the arc length reaching it."""
-        c = self.curvatures
         length = math.hypot(carrot_x, carrot_y)
-        sign = np.where(c < 0.0, -1.0, 1.0)
-        r = 1.0 / np.maximum(np.abs(c), _MIN_ABS_CURVATURE)
-        y = sign * carrot_y  # mirrored: every arc turns left about (0, r)
+        r = self._radius
+        y = self._sign * carrot_y  # mirrored: every arc turns left about (0, r)
         # The carrot's angle about the centre, from the car, in the direction of travel.
         phi = np.arctan2(carrot_x, r - y)
         phi = np.where(phi < 0.0, phi + 2.0 * math.pi, phi)
@@ -170,8 +174,7 @@ class Baseline:
         need = stopping_distance(speed, self.max_decel) + self.stop_margin
         feasible = free >= need
         if feasible.any():
-            score = miss + _STRAIGHTER_PREFERENCE * np.abs(self.curvatures)
-            i = int(np.argmin(np.where(feasible, score, np.inf)))
+            i = int(np.argmin(np.where(feasible, miss + self._straighter, np.inf)))
             blocked = False
         else:
             i = int(np.argmax(free))

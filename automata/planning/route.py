@@ -19,6 +19,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from automata.config import ControllerConfig, RouteConfig
+
 TRACKS_DIR = Path(__file__).resolve().parent.parent / "tracks"
 """The routes shipped with the package (``automata/tracks/*.yaml``)."""
 
@@ -261,6 +263,13 @@ class Tracker:
         self.search_window = search_window
         self.carrot_distance = carrot_distance
         self._progress: Progress | None = None
+
+    @classmethod
+    def from_config(cls, route: Route, cfg: RouteConfig, controller: ControllerConfig) -> Tracker:
+        """A tracker with ``route.search_window`` and ``controller.carrot_distance``."""
+        return cls(
+            route, search_window=cfg.search_window, carrot_distance=controller.carrot_distance
+        )
 
     @property
     def progress(self) -> Progress | None:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
+from automata.config import ControllerConfig, RouteConfig
 from automata.planning.route import (
     TRACKS_DIR,
     Progress,
@@ -206,6 +207,16 @@ def test_load_route_reads_yaml_and_names_the_file(tmp_path: Path) -> None:
 def test_route_errors_name_the_key(raw: object, key: str) -> None:
     with pytest.raises(RouteError, match=key):
         route_from_dict(raw)
+
+
+def test_tracker_from_config_sections() -> None:
+    line = Route.from_points([[0, 0], [20, 0]])
+    tracker = Tracker.from_config(
+        line, RouteConfig(search_window=2.0), ControllerConfig(carrot_distance=1.5)
+    )
+    assert (tracker.search_window, tracker.carrot_distance) == (2.0, 1.5)
+    tracker.update(1.0, 0.0)
+    assert tracker.carrot().x == pytest.approx(2.5)
 
 
 def test_window_must_be_positive() -> None:
