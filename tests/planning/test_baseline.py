@@ -12,7 +12,7 @@ from automata.config import CarConfig, ControllerConfig
 from automata.messages import Scan
 from automata.planning.baseline import Baseline, BaselineDecision
 from automata.planning.free_path import Footprint
-from automata.planning.route import PathPoint, Route, Tracker
+from automata.planning.route import PathPoint, Progress, Route, Tracker, shipped_route
 
 CAR = CarConfig()
 CONTROLLER = ControllerConfig()
@@ -65,7 +65,7 @@ def closed_loop(
     *,
     controller: ControllerConfig = CONTROLLER,
     walls: np.ndarray | None = None,
-) -> list[tuple[State, BaselineDecision, float]]:
+) -> list[tuple[State, BaselineDecision, Progress]]:
     baseline = Baseline(CAR, controller, mount_x=MOUNT_X)
     tracker = Tracker(route, search_window=3.0, carrot_distance=controller.carrot_distance)
     log = []
@@ -75,7 +75,7 @@ def closed_loop(
         decision = baseline.decide(
             state, tracker.carrot(), speed=state.v, scan=scan, remaining=route.remaining(progress)
         )
-        log.append((dataclasses.replace(state), decision, progress.cross_track))
+        log.append((dataclasses.replace(state), decision, progress))
         drive(state, decision.command.speed, decision.command.curvature, baseline.dt)
     return log
 
@@ -83,7 +83,7 @@ def closed_loop(
 def test_converges_onto_a_straight_path() -> None:
     route = Route.from_points([[0, 0], [60, 0]])
     log = closed_loop(route, State(0.0, 0.6, -0.4), 12.0)
-    errors = [abs(cte) for _, _, cte in log]
+    errors = [abs(p.cross_track) for _, _, p in log]
     assert errors[0] == pytest.approx(0.6)
     settled = errors[len(errors) // 2 :]
     assert max(settled) < 0.03
@@ -100,13 +100,25 @@ def test_converges_onto_a_circle(side: float) -> None:
     points[-1] = points[0]
     route = Route.from_points(points)
     log = closed_loop(route, State(0.0, -side * 0.5, 0.0), 20.0)
-    settled = [abs(cte) for _, _, cte in log[len(log) // 2 :]]
+    settled = [abs(p.cross_track) for _, _, p in log[len(log) // 2 :]]
     # Following a carrot 1 m ahead cuts inside the circle a little; converged means it stays
     # at that small offset instead of oscillating or drifting.
     assert max(settled) < 0.1
     assert max(settled) - min(settled) < 0.05
     chosen = [d.curvature for _, d, _ in log[len(log) // 2 :]]
     assert np.mean(chosen) == pytest.approx(side / 3, abs=0.03)
+
+
+def test_drives_a_lap_of_the_backyard_track() -> None:
+    # Ideal kinematics at the default 2 m/s: the sharp turns are within the curvature range,
+    # so the baseline alone stays close to the path all the way round and the lap counts.
+    route = shipped_route("backyard_8turn")
+    start = route.point_at(0.0)
+    seconds = route.length / CONTROLLER.target_speed + 1.0
+    log = closed_loop(route, State(start.x, start.y, start.heading), seconds)
+    assert max(abs(p.cross_track) for _, _, p in log) < 0.35
+    assert log[0][2].lap == 0
+    assert log[-1][2].lap == 1
 
 
 def test_an_obstacle_in_the_way_slows_and_stops_the_car_before_contact() -> None:
