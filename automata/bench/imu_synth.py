@@ -30,6 +30,8 @@ from automata.messages import ImuSample
 
 _NOISE_BLOCK = 4096  # samples of random numbers drawn at once (numpy calls are the cost)
 _NYQUIST_MARGIN = 0.45  # resonance kept below 0.45 * rate
+_F_STEP_HZ = 0.25  # resonance frequency resolution
+_TWO_PI = 2.0 * math.pi
 _NORMALS_PER_SAMPLE = 11  # 3 resonator drives, 3 accel noise, 3 gyro noise, 2 hit directions
 
 
@@ -73,14 +75,28 @@ class ImuSynth:
         self._normals: list[float] = []
         self._uniforms: list[float] = []
         self._k = 0
-        # Resonator states: (y[n-1], y[n-2]) for vertical, longitudinal, lateral.
+        # Resonator states: y[n-1], y[n-2] for vertical, then longitudinal, then lateral.
         self._res = [0.0] * 6
+        self._f_key = -1
+        self._coef = (0.0, 0.0, 0.0)
         self._tyre_phase = 0.0
+        self._tyre_k = 2.0 * math.pi / params.tyre_circumference * self._h  # rad per m/s
 
     def _refill(self) -> None:
         self._normals = self._rng.standard_normal(_NOISE_BLOCK * _NORMALS_PER_SAMPLE).tolist()
         self._uniforms = self._rng.random(_NOISE_BLOCK * 2).tolist()
         self._k = 0
+
+    def _coefficients(self, f: float) -> tuple[float, float, float]:
+        """AR(2) resonator at ``f`` Hz (damping ``p.damping``), gain for unit output sd."""
+        p = self._p
+        w0 = 2.0 * math.pi * f * self._h
+        zeta = p.damping
+        rad = math.exp(-zeta * w0)
+        a1 = 2.0 * rad * math.cos(w0 * math.sqrt(1.0 - zeta * zeta))
+        a2 = -rad * rad
+        var = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2) ** 2 - a1 * a1))
+        return a1, a2, 1.0 / math.sqrt(var)
 
     def sample(self, t_host_ns: int, t_sensor_ns: int, s: CarState, g: Ground) -> ImuSample:
         """The reading at one instant for the car state and the ground under the car."""
@@ -90,52 +106,50 @@ class ImuSynth:
         h = self._h
         k = self._k
         self._k = k + 1
-        n = self._normals[_NORMALS_PER_SAMPLE * k : _NORMALS_PER_SAMPLE * (k + 1)]
-        u_hit, u_size = self._uniforms[2 * k], self._uniforms[2 * k + 1]
-
+        n = self._normals
+        i = _NORMALS_PER_SAMPLE * k
         v = abs(s.speed)
-        # Resonator coefficients for this ground and speed, normalised to unit output sd.
+
+        # The resonance follows the ground and the speed; quantised to _F_STEP_HZ so the
+        # coefficients (exp, cos, sqrt) are recomputed only when it moves.
         f = min(g.vib_hz + p.vib_speed_hz * v, _NYQUIST_MARGIN * p.rate_hz)
-        w0 = 2.0 * math.pi * f * h
-        zeta = p.damping
-        rad = math.exp(-zeta * w0)
-        a1 = 2.0 * rad * math.cos(w0 * math.sqrt(1.0 - zeta * zeta))
-        a2 = -rad * rad
-        var = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2) ** 2 - a1 * a1))
-        b = 1.0 / math.sqrt(var)
+        key = round(f / _F_STEP_HZ)
+        if key != self._f_key:
+            self._f_key = key
+            self._coef = self._coefficients(key * _F_STEP_HZ)
+        a1, a2, b = self._coef
         amp = p.vibration * g.roughness * v
 
         hit = 0.0
-        if u_hit < g.clutter * p.impulse_per_m * v * h:
-            hit = -math.log(max(1.0 - u_size, 1e-12)) * p.impulse / max(amp, 1e-3) / b
+        if self._uniforms[2 * k] < g.clutter * p.impulse_per_m * v * h:
+            size = -math.log(max(1.0 - self._uniforms[2 * k + 1], 1e-12)) * p.impulse
+            hit = size / (max(amp, 1e-3) * b)
         res = self._res
-        out = [0.0, 0.0, 0.0]
-        for axis in range(3):
-            y1, y2 = res[2 * axis], res[2 * axis + 1]
-            drive = n[axis] + (hit if axis == 0 else 0.5 * hit * n[8 + axis])
-            y0 = a1 * y1 + a2 * y2 + b * drive
-            res[2 * axis], res[2 * axis + 1] = y0, y1
-            out[axis] = y0
-        vz, vx, vy = out[0] * amp, out[1] * 0.4 * amp, out[2] * 0.5 * amp
+        z = a1 * res[0] + a2 * res[1] + b * (n[i] + hit)
+        x = a1 * res[2] + a2 * res[3] + b * (n[i + 1] + 0.5 * hit * n[i + 9])
+        y = a1 * res[4] + a2 * res[5] + b * (n[i + 2] + 0.5 * hit * n[i + 10])
+        res[1], res[3], res[5] = res[0], res[2], res[4]
+        res[0], res[2], res[4] = z, x, y
+        vz, vx, vy = z * amp, x * 0.4 * amp, y * 0.5 * amp
 
-        self._tyre_phase = (self._tyre_phase + 2.0 * math.pi * v / p.tyre_circumference * h) % (
-            2.0 * math.pi
-        )
-        tone = p.tyre_tone * v * math.sin(self._tyre_phase)
+        phase = (self._tyre_phase + self._tyre_k * v) % _TWO_PI
+        self._tyre_phase = phase
+        tone = p.tyre_tone * v * math.sin(phase)
 
         lx = p.mount_x
         r = s.yaw_rate
         a_fwd = s.accel - lx * r * r
         a_left = s.speed * r + lx * s.yaw_accel
         gb, ab, grav = self._gyro_bias, self._accel_bias, self._gravity
+        an, gn = p.accel_noise, p.gyro_noise
         accel = (
-            a_fwd + grav[0] + vx + tone + ab[0] + p.accel_noise * n[3],
-            -a_left + grav[1] + vy + ab[1] + p.accel_noise * n[4],
-            grav[2] + vz + 0.5 * tone + ab[2] + p.accel_noise * n[5],
+            a_fwd + grav[0] + vx + tone + ab[0] + an * n[i + 3],
+            -a_left + grav[1] + vy + ab[1] + an * n[i + 4],
+            grav[2] + vz + 0.5 * tone + ab[2] + an * n[i + 5],
         )
         gyro = (
-            0.06 * vy + 0.02 * vz + gb[0] + p.gyro_noise * n[6],
-            0.05 * vx + 0.03 * vz + gb[1] + p.gyro_noise * n[7],
-            -r + 0.01 * vy + gb[2] + p.gyro_noise * n[8],
+            0.06 * vy + 0.02 * vz + gb[0] + gn * n[i + 6],
+            0.05 * vx + 0.03 * vz + gb[1] + gn * n[i + 7],
+            -r + 0.01 * vy + gb[2] + gn * n[i + 8],
         )
-        return ImuSample(t_host_ns=t_host_ns, t_sensor_ns=t_sensor_ns, accel=accel, gyro=gyro)
+        return ImuSample(t_host_ns, t_sensor_ns, accel, gyro)

@@ -115,7 +115,7 @@ class Simulator:
             noise_sd=cfg.lidar_noise,
             one_sided=track is not None,
         )
-        self._lidar_clock_ms = int(self._pose_rng.integers(0, 1 << 24))
+        self._lidar_clock_ms = 12_345  # where the sensor's millisecond counter starts
         self._bumps: list[float] = []
         self._bump_k = 0
 
@@ -164,7 +164,8 @@ class Simulator:
 
     @property
     def lap(self) -> int:
-        """Laps completed (0 during the first lap); 0 without a track."""
+        """Laps completed: how often the car has passed the start of the path (s = 0), counting
+        the progress skipped by restarts; 0 without a track."""
         if self.track is None:
             return 0
         return max(0, math.floor(self.distance / self.track.length))

@@ -23,6 +23,7 @@ driving off the map (data collection) keeps meeting the same mix of ground.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -39,6 +40,7 @@ _FIELD_SD = 0.12  # smooth within-patch variation (log scale) of understeer, rou
 _FIELD_MODES = 6
 _COVER_SHIFT_M = 0.3  # per-lap displacement of a leaf cover (sd per axis)
 _COVER_DENSITY_SD = 0.15
+_CACHED_LAPS = 16  # terrains kept by for_lap (about 1.5 MB each): an experiment's 10 laps
 
 
 class Ground(NamedTuple):
@@ -160,8 +162,9 @@ class Terrain:
         return Terrain(layout, seed, lap, fields, cells, int(fields.shape[0]), int(fields.shape[1]))
 
     def for_lap(self, lap: int) -> Terrain:
-        """The same layout and seed with the jitter of another lap."""
-        return self if lap == self.lap else Terrain.generate(self.layout, self.seed, lap)
+        """The same layout and seed with the jitter of another lap (memoised: an experiment
+        drives the same laps with each controller)."""
+        return self if lap == self.lap else _generate_cached(self.layout, self.seed, lap)
 
     def at(self, x: float, y: float) -> Ground:
         """The ground under a point (the map repeats outside its bounds)."""
@@ -173,6 +176,11 @@ class Terrain:
     def field(self, name: str) -> npt.NDArray[np.float64]:
         """One property as a (nx, ny) raster, e.g. for a plot of the map."""
         return self.fields[:, :, Ground._fields.index(name)]
+
+
+@functools.lru_cache(maxsize=_CACHED_LAPS)
+def _generate_cached(layout: TerrainLayout, seed: int, lap: int) -> Terrain:
+    return Terrain.generate(layout, seed, lap)
 
 
 def backyard(seed: int, lap: int = 0) -> Terrain:

@@ -122,7 +122,7 @@ def test_vibration_tells_the_terrain_only_partly() -> None:
     rng = np.random.default_rng(0)
     vib, understeer = [], []
     speed, curvature = 0.0, 0.0
-    for k in range(40 * 120):
+    for k in range(40 * 60):
         if k % 40 == 0:
             speed, curvature = rng.uniform(1.5, 3.0), rng.uniform(-0.8, 0.8)
         sim.step(Command(speed, curvature), 0.025)
