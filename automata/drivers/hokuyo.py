@@ -113,25 +113,35 @@ class TimestampUnwrapper:
     ``unwrap(raw)`` returns the monotone count, or None for a scan that is a duplicate or
     at most ``reorder_window_ms`` behind the newest (a late datagram). A step further back
     is read as the counter wrapping; after a sensor reset this makes the count jump forward
-    rather than back, so time seen downstream never decreases.
+    rather than back, so time seen downstream never decreases. ``resync()`` starts a new
+    stream (a new TCP connection), in which nothing can arrive late: any step back is then
+    the counter having restarted.
     """
 
-    __slots__ = ("_last_raw", "_total", "reorder_window_ms")
+    __slots__ = ("_last_raw", "_resync", "_total", "reorder_window_ms")
 
     def __init__(self, reorder_window_ms: int = REORDER_WINDOW_MS) -> None:
         self.reorder_window_ms = reorder_window_ms
         self._last_raw: int | None = None
         self._total = 0
+        self._resync = False
+
+    def resync(self) -> None:
+        self._resync = True
 
     def unwrap(self, raw: int) -> int | None:
         if not 0 <= raw < _COUNTER_MODULUS:
             raise ValueError(f"sensor timestamp {raw} is not a 24-bit count")
         if self._last_raw is None:
             self._last_raw = self._total = raw
+            self._resync = False
             return raw
         step = (raw - self._last_raw) % _COUNTER_MODULUS
         if step == 0 or _COUNTER_MODULUS - step <= self.reorder_window_ms:
-            return None
+            if not self._resync:
+                return None
+            step = raw + 1  # restarted from 0 just after the last count we saw
+        self._resync = False
         self._last_raw = raw
         self._total += step
         return self._total
@@ -460,6 +470,7 @@ class HokuyoDriver:
                 scip.UST_10LX.model,
             )
         self.params = params
+        self._unwrapper.resync()
         angles = params.angles(cfg.first_step, cfg.last_step, cfg.cluster).astype(np.float32)
         angles.flags.writeable = False
         self._angles = angles

@@ -102,3 +102,20 @@ def test_datagrams_that_are_not_good_scans_are_counted_not_published() -> None:
         "unstable_scan": 1,
         "out_of_order": 1,
     }
+
+
+def test_after_resync_a_step_back_is_a_restart_not_a_late_scan() -> None:
+    u = TimestampUnwrapper()
+    assert u.unwrap(800) == 800
+    assert u.unwrap(825) == 825
+    u.resync()  # a new connection: the sensor rebooted, its counter is at 300
+    assert u.unwrap(300) == 825 + 301
+    assert u.unwrap(325) == 825 + 326
+    assert u.unwrap(300) is None  # within the stream, late again
+
+
+def test_after_resync_a_forward_step_counts_as_usual() -> None:
+    u = TimestampUnwrapper()
+    assert u.unwrap(WRAP - 10) == WRAP - 10
+    u.resync()
+    assert u.unwrap(40) == WRAP + 40
