@@ -1,0 +1,369 @@
+"""The onboard process: drivers, the control loop, the recorder and the status, in one loop.
+
+Tasks, all owned here and stopped in order:
+- one per driver (a driver never raises a device error; an exception is a bug, reported and
+  the driver restarted after ``DRIVER_RESTART_DELAY_S``);
+- the control loop, on an absolute schedule (tick k at start + k * period; a late tick is
+  counted as an overrun and the schedule skips ahead, never bunching steps); an exception in
+  it brings the process down safely: brake, flush, exit non-zero, and systemd restarts us;
+- the status line (and ``STATUS=`` to systemd), ``READY=1`` once every required device
+  streams, and ``WATCHDOG=1`` only while the control loop keeps its schedule.
+The recorder is a listener on every topic and writes on its own thread: disk never stalls
+the loop. SIGINT/SIGTERM: brake to zero at max decel through the supervisor, brake the
+motor, flush the recording, exit 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import os
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from automata import config as config_mod
+from automata.config import Config
+from automata.control.controller import Controller, StepInputs, StepResult
+from automata.control.teleop import CollectStep
+from automata.drivers.car_devices import CarDevices
+from automata.record import schema
+from automata.record.writer import RecordingWriter
+from automata.sdnotify import Notifier
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["run", "collect"]
+
+DRIVER_RESTART_DELAY_S = 1.0  # a driver that crashed on a bug: not a hot loop of tracebacks
+# On SIGTERM the supervisor ramps the speed down at max decel; from 3 m/s at 6 m/s^2 that
+# is 0.5 s. Past this the motor is braked regardless.
+SHUTDOWN_RAMP_TIMEOUT_S = 1.5
+# The control loop is healthy while its last step is younger than this many periods:
+# WATCHDOG=1 stops after that, and systemd restarts a loop that hangs.
+HEALTHY_STEP_PERIODS = 4
+# Test hook: with AUTOMATA_TEST_HOOKS=1, SIGUSR1 stalls the control loop (it stops
+# stepping without blocking the event loop), so a test can see the watchdog pings stop.
+TEST_HOOKS_ENV = "AUTOMATA_TEST_HOOKS"
+
+
+class LatencyStats:
+    """p50/p99 over the newest ``size`` values, in a preallocated ring."""
+
+    def __init__(self, size: int) -> None:
+        self._values = np.zeros(size)
+        self._n = 0
+
+    def add(self, value: float) -> None:
+        self._values[self._n % self._values.size] = value
+        self._n += 1
+
+    def percentiles(self) -> tuple[float, float]:
+        if self._n == 0:
+            return math.nan, math.nan
+        v = self._values[: min(self._n, self._values.size)]
+        p50, p99 = np.percentile(v, (50, 99))
+        return float(p50), float(p99)
+
+
+@dataclass
+class LoopCounters:
+    steps: int = 0
+    overruns: int = 0
+    last_step_ns: int = 0
+    last_result: StepResult | None = None
+
+
+class Runtime:
+    def __init__(
+        self,
+        cfg: Config,
+        mode: Mode,
+        *,
+        notifier: Notifier | None = None,
+        clock: Callable[[], int] = time.monotonic_ns,
+        seed: int | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.mode = mode
+        self.clock = clock
+        self.notifier = notifier or Notifier.from_environ()
+        self.devices = CarDevices.from_config(cfg, clock=clock)
+        self.step_fn: Controller | CollectStep
+        if mode == "run":
+            self.step_fn = Controller.from_config(cfg)
+            self.devices.imu.topic.add_listener(self.step_fn.window.push)
+        else:
+            if seed is None:
+                seed = (
+                    cfg.collect.seed
+                    if cfg.collect.seed is not None
+                    else int.from_bytes(os.urandom(4), "little")
+                )
+            log.info("collect: %s driving, seed %d", cfg.collect.drive, seed)
+            self.step_fn = CollectStep(cfg, seed)
+        self.period_ns = round(1e9 / cfg.controller.rate_hz)
+        self.step_latency = LatencyStats(cfg.status.latency_window)
+        self.jitter = LatencyStats(cfg.status.latency_window)
+        self.counters = LoopCounters()
+        self.recorder = self._make_recorder()
+        self._shutdown = asyncio.Event()
+        self._unstalled = asyncio.Event()
+        self._unstalled.set()
+        self._ready_sent = False
+
+    # --- wiring ---------------------------------------------------------------------------
+
+    def _make_recorder(self) -> RecordingWriter | None:
+        rec = self.cfg.record
+        if not rec.enabled:
+            return None
+        writer = RecordingWriter(
+            rec.directory,
+            config=config_mod.to_dict(self.cfg) | {"mode": self.mode},
+            rotate_bytes=int(rec.rotate_megabytes * 1e6),
+            rotate_seconds=rec.rotate_seconds,
+        )
+        d = self.devices
+        for topic_name, topic in (
+            (schema.TOPIC_IMU, d.imu.topic),
+            (schema.TOPIC_SCAN, d.lidar.topic),
+            (schema.TOPIC_POSE, d.localization.topic),
+            (schema.TOPIC_ODOM, d.vesc.topic),
+            (schema.TOPIC_JOYSTICK, d.joystick.topic),
+        ):
+            topic.add_listener(_recording_listener(writer, topic_name))
+        return writer
+
+    def request_shutdown(self) -> None:
+        self._shutdown.set()
+
+    # --- the process ----------------------------------------------------------------------
+
+    async def run(self) -> int:
+        """Run until SIGINT/SIGTERM (exit 0) or a control-loop failure (exit 1)."""
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self.request_shutdown)
+        if os.environ.get(TEST_HOOKS_ENV) == "1":
+            loop.add_signal_handler(signal.SIGUSR1, self._toggle_stall)
+        if not self.cfg.supervisor.require_deadman:
+            log.warning(
+                "*** supervisor.require_deadman is false: the car drives with nobody "
+                "holding the deadman. BENCH ONLY. ***"
+            )
+        drivers = [
+            asyncio.create_task(self._keep_driver(name, driver), name=f"driver-{name}")
+            for name, driver in self.devices.items()
+            if name != "vesc"
+        ]
+        vesc_task = asyncio.create_task(self.devices.vesc.run(), name="driver-vesc")
+        control = asyncio.create_task(self._control_loop(), name="control")
+        status = asyncio.create_task(self._status_loop(), name="status")
+        watchdog = asyncio.create_task(self._watchdog_loop(), name="watchdog")
+        shutdown = asyncio.create_task(self._shutdown.wait(), name="shutdown-wait")
+        status_code = 0
+        try:
+            await asyncio.wait({control, shutdown}, return_when=asyncio.FIRST_COMPLETED)
+            if control.done():
+                exc = control.exception()
+                log.critical("control loop failed: %r; braking and exiting", exc, exc_info=exc)
+                status_code = 1
+            self.notifier.stopping(
+                "stopping: " + ("control loop failed" if status_code else "signal")
+            )
+            if not control.done():
+                # The loop steps on with shutdown set: the supervisor ramps to zero.
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._stopped_moving(), SHUTDOWN_RAMP_TIMEOUT_S)
+        finally:
+            for t in (control, status, watchdog, shutdown):
+                t.cancel()
+            await self.devices.vesc.stop()  # brake, then silence: the firmware releases
+            vesc_task.cancel()
+            for t in drivers:
+                t.cancel()
+            await asyncio.gather(
+                control, status, watchdog, shutdown, vesc_task, *drivers, return_exceptions=True
+            )
+            if self.recorder is not None:
+                await asyncio.to_thread(self.recorder.close)
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+                loop.remove_signal_handler(sig)
+            log.info("stopped (exit %d)", status_code)
+        return status_code
+
+    async def _stopped_moving(self) -> None:
+        while True:
+            last = self.counters.last_result
+            if last is not None and last.final.command.speed == 0.0 and self._shutdown.is_set():
+                return
+            await asyncio.sleep(self.period_ns / 1e9)
+
+    async def _keep_driver(self, name: str, driver: Any) -> None:
+        while True:
+            try:
+                await driver.run()
+                return
+            except Exception:  # a bug in a driver: report it, restart the driver
+                log.exception(
+                    "driver %s crashed; restarting in %.1f s", name, DRIVER_RESTART_DELAY_S
+                )
+                driver.health.record_error("crash")
+                await asyncio.sleep(DRIVER_RESTART_DELAY_S)
+
+    # --- the control loop -----------------------------------------------------------------
+
+    def inputs(self) -> StepInputs:
+        d = self.devices
+        return StepInputs(
+            imu=d.imu.topic.latest,
+            pose=d.localization.topic.latest,
+            scan=d.lidar.topic.latest,
+            odometry=d.vesc.topic.latest,
+            joystick=d.joystick.topic.latest,
+            shutdown=self._shutdown.is_set(),
+        )
+
+    async def _control_loop(self) -> None:
+        period = self.period_ns
+        start = self.clock()
+        k = 0
+        while True:
+            k += 1
+            due = start + k * period
+            delay = due - self.clock()
+            if delay > 0:
+                await asyncio.sleep(delay / 1e9)
+            else:
+                missed = (-delay) // period
+                if missed:
+                    self.counters.overruns += missed
+                    k += missed
+                    due += missed * period
+                await asyncio.sleep(0)  # let the drivers run even when we are late
+            await self._unstalled.wait()
+            t0 = self.clock()
+            self.jitter.add((t0 - due) / 1e6)
+            self.step_once(t0)
+            self.step_latency.add((self.clock() - t0) / 1e6)
+
+    def step_once(self, now_ns: int) -> StepResult:
+        result = self.step_fn.step(self.inputs(), now_ns)
+        cmd = result.final.command
+        self.devices.vesc.set_command(cmd.speed, cmd.curvature)
+        self.counters.steps += 1
+        self.counters.last_step_ns = now_ns
+        self.counters.last_result = result
+        if self.recorder is not None:
+            self._record_step(result, now_ns)
+        return result
+
+    def _record_step(self, result: StepResult, now_ns: int) -> None:
+        rec = self.recorder
+        assert rec is not None
+        if result.decision is not None:
+            rec.put(schema.TOPIC_COMMAND_BASELINE, now_ns, result.decision.command)
+        rec.put(schema.TOPIC_COMMAND_FINAL, now_ns, result.final.command)
+        final = result.final
+        rec.put(
+            schema.TOPIC_SUPERVISOR,
+            now_ns,
+            {
+                "state": final.state.value,
+                "reasons": [r.value for r in final.reasons],
+                "limits": [lim.value for lim in final.limits],
+                "autonomous": final.autonomous,
+                "source": None if result.policy is None else result.policy.source,
+                "fallback": None if result.policy is None else result.policy.fallback,
+            },
+        )
+
+    def _toggle_stall(self) -> None:
+        if self._unstalled.is_set():
+            self._unstalled.clear()
+        else:
+            self._unstalled.set()
+        log.warning(
+            "test hook: control loop %s", "resumed" if self._unstalled.is_set() else "stalled"
+        )
+
+    # --- status, readiness, watchdog ------------------------------------------------------
+
+    def loop_healthy(self, now_ns: int) -> bool:
+        last = self.counters.last_step_ns
+        return last > 0 and now_ns - last < HEALTHY_STEP_PERIODS * self.period_ns
+
+    def devices_ready(self, now_ns: int) -> bool:
+        for name, driver in self.devices.items():
+            if name in self.devices.required:
+                h = driver.health
+                if not h.connected or h.messages == 0:
+                    return False
+        return True
+
+    def status_line(self, now_ns: int) -> str:
+        last = self.counters.last_result
+        state = "starting" if last is None else last.final.state.value
+        reasons = (
+            ""
+            if last is None or not last.final.reasons
+            else (" (" + ",".join(r.value for r in last.final.reasons) + ")")
+        )
+        p50, p99 = self.step_latency.percentiles()
+        devices = " | ".join(d.health.snapshot(now_ns).line() for _, d in self.devices.items())
+        extra = ""
+        if isinstance(self.step_fn, Controller):
+            pc = self.step_fn.policy.counters()
+            extra = (
+                f" | {self.cfg.controller.mode} model {pc.model} fallback "
+                f"{pc.not_ready + pc.non_finite + pc.out_of_range}"
+            )
+        return (
+            f"{self.mode} {state}{reasons} | {devices} | step p50 {p50:.2f}ms p99 {p99:.2f}ms "
+            f"overruns {self.counters.overruns}{extra}"
+        )
+
+    async def _status_loop(self) -> None:
+        interval = self.cfg.status.interval
+        while True:
+            await asyncio.sleep(interval)
+            now = self.clock()
+            if not self._ready_sent and self.devices_ready(now):
+                self._ready_sent = True
+                self.notifier.ready("all required devices streaming")
+                log.info("ready: all required devices streaming")
+            line = self.status_line(now)
+            log.info("%s", line)
+            self.notifier.status(line)
+
+    async def _watchdog_loop(self) -> None:
+        interval = self.notifier.watchdog_interval
+        if interval is None:
+            return
+        while True:
+            await asyncio.sleep(interval)
+            if self.loop_healthy(self.clock()):
+                self.notifier.watchdog()
+
+
+def _recording_listener(writer: RecordingWriter, topic: str) -> Callable[[Any], None]:
+    def put(sample: Any) -> None:
+        writer.put(topic, sample.t_host_ns, sample)
+
+    return put
+
+
+def install_event_loop_policy() -> None:
+    """uvloop when installed (lower latency on the Jetson), plain asyncio otherwise."""
+    try:
+        import uvloop
+    except ImportError:
+        return
+    asyncio.set_event_loop_policy(uvloop.EventLoopPolicy())

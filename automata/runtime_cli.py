@@ -1,0 +1,40 @@
+"""`automata run` (autonomous, the systemd service) and `automata collect` (teleop + recording)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+
+from automata import config as config_mod
+from automata.control.ikd import IkdError
+from automata.planning.route import RouteError
+from automata.runtime import Mode, Runtime, install_event_loop_policy
+
+log = logging.getLogger(__name__)
+
+EXIT_BAD_CONFIG = 2
+
+
+def configure(parser: argparse.ArgumentParser, name: str) -> None:
+    parser.add_argument(
+        "--config", required=True, help="the car's config YAML (or a shipped name: bench)"
+    )
+    config_mod.add_override_argument(parser)
+    if name == "collect":
+        parser.add_argument("--seed", type=int, help="seed of the random driver")
+
+
+def run(args: argparse.Namespace) -> int:
+    mode: Mode = "run" if args.command == "run" else "collect"
+    try:
+        cfg = config_mod.load(
+            config_mod.locate(args.config), config_mod.overrides_from(args.overrides)
+        )
+        runtime = Runtime(cfg, mode, seed=getattr(args, "seed", None))
+    except (config_mod.ConfigError, RouteError, IkdError) as e:
+        print(f"automata {args.command}: {e}", file=sys.stderr)
+        return EXIT_BAD_CONFIG
+    install_event_loop_policy()
+    return asyncio.run(runtime.run())
