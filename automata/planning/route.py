@@ -83,6 +83,7 @@ class Route:
     directions: npt.NDArray[np.float64]  # (M, 2) unit vector of each segment
     length: float
     _cum_list: tuple[float, ...]
+    _segments: tuple[tuple[float, float, float, float], ...]  # x0, y0, dx, dy per leg
 
     @classmethod
     def from_points(
@@ -119,6 +120,10 @@ class Route:
             arr.flags.writeable = False
         directions = deltas / seg_len[:, None]
         directions.flags.writeable = False
+        segments = tuple(
+            (float(p[0]), float(p[1]), float(d[0]), float(d[1]))
+            for p, d in zip(pts[:-1], directions, strict=True)
+        )
         route = cls(
             name=name,
             points=pts,
@@ -128,6 +133,7 @@ class Route:
             directions=directions,
             length=float(cumulative[-1]),
             _cum_list=tuple(float(v) for v in cumulative),
+            _segments=segments,
         )
         if not turns:
             return route
@@ -144,6 +150,7 @@ class Route:
             directions=directions,
             length=route.length,
             _cum_list=route._cum_list,
+            _segments=segments,
         )
 
     # -- Pi(s) -------------------------------------------------------------------------------
@@ -198,31 +205,33 @@ class Route:
         return max(self.length - progress.distance, 0.0)
 
     def _project(self, x: float, y: float, lo: float, hi: float) -> Progress:
-        cum = self.cumulative
-        starts = cum[:-1]
-        ends = cum[1:]
-        p0 = self.points[:-1]
-        dirs = self.directions
+        # Plain Python over the few legs the window overlaps: faster than numpy at this size.
+        cum, segs, n = self._cum_list, self._segments, len(self._segments)
         if self.closed:
-            k = math.floor(lo / self.length)
-            offsets = np.array([k, k + 1], dtype=np.float64)[:, None] * self.length
-            starts = (starts[None, :] + offsets).ravel()
-            ends = (ends[None, :] + offsets).ravel()
-            p0 = np.vstack([p0, p0])
-            dirs = np.vstack([dirs, dirs])
+            # Unroll two laps from the lap the window starts in; the window spans at most one.
+            base = math.floor(lo / self.length) * self.length
+            s_lo, s_hi, last = lo - base, hi - base, 2 * n
         else:
-            lo = min(max(lo, 0.0), self.length)
-            hi = min(max(hi, lo), self.length)
-        a = np.maximum(starts, lo) - starts
-        b = np.minimum(ends, hi) - starts
-        valid = a <= b
-        t = (x - p0[:, 0]) * dirs[:, 0] + (y - p0[:, 1]) * dirs[:, 1]
-        t = np.clip(t, a, np.maximum(a, b))
-        cx = p0[:, 0] + t * dirs[:, 0]
-        cy = p0[:, 1] + t * dirs[:, 1]
-        d2 = np.where(valid, (x - cx) ** 2 + (y - cy) ** 2, np.inf)
-        j = int(np.argmin(d2))  # first minimum: the earliest of equally close candidates
-        return self._progress(float(starts[j] + t[j]), x, y)
+            base = 0.0
+            s_lo = min(max(lo, 0.0), self.length)
+            s_hi, last = min(max(hi, s_lo), self.length), n
+        j = min(bisect_right(cum, s_lo) - 1, n - 1)
+        best, best_d2 = s_lo, math.inf
+        while j < last:
+            seg = j % n
+            start = cum[seg] + (self.length if j >= n else 0.0)
+            if start > s_hi:
+                break
+            a = max(start, s_lo) - start
+            b = min(cum[seg + 1] - cum[seg], s_hi - start)
+            if a <= b:
+                x0, y0, dx, dy = segs[seg]
+                t = min(max((x - x0) * dx + (y - y0) * dy, a), b)
+                d2 = (x - x0 - t * dx) ** 2 + (y - y0 - t * dy) ** 2
+                if d2 < best_d2:  # strict: the earliest of equally close candidates
+                    best, best_d2 = start + t, d2
+            j += 1
+        return self._progress(base + best, x, y)
 
     def _progress(self, distance: float, x: float, y: float) -> Progress:
         s = self.wrap(distance)
