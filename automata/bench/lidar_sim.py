@@ -6,9 +6,10 @@ counter-clockwise positive, 0 straight ahead (as the real sensor's steps). The s
 
 The cast costs O(beams crossing each wall), not O(beams x walls): each wall is seen from the
 sensor under an interval of angles, only the beams inside that interval are intersected with
-it (flattened into one vectorised batch), and ``np.minimum.at`` keeps the nearest hit per
-beam. Ranges get Gaussian noise, are rounded to the sensor's millimetres, and are NaN where a
-beam hits nothing within ``max_range`` (the sensor's "no return").
+it (flattened into one vectorised batch, a cosine and a division per pair), and
+``np.minimum.at`` keeps the nearest hit per beam. Ranges get Gaussian noise, are rounded to
+the sensor's millimetres, and are NaN where a beam hits nothing within ``max_range`` (the
+sensor's "no return").
 """
 
 from __future__ import annotations
@@ -29,8 +30,7 @@ MAX_RANGE = 30.0  # m, its DMAX
 _NOISE_SCANS = 64  # range noise drawn for this many scans at once (the draw has a fixed cost)
 _SPAN_SLACK = 1e-6  # of a beam step: a beam on a shared wall end is tested against both walls
 
-_BEAM_COS = np.cos((np.arange(N_BEAMS) - 540) * ANGLE_STEP)
-_BEAM_SIN = np.sin((np.arange(N_BEAMS) - 540) * ANGLE_STEP)
+_BEAM_ANGLES_64 = (np.arange(N_BEAMS) - 540) * ANGLE_STEP
 
 
 class LidarSim:
@@ -93,14 +93,17 @@ class LidarSim:
         seg = np.repeat(np.concatenate((np.arange(m), np.arange(m))), count)
         starts = np.cumsum(count) - count
         beam = np.repeat(first - starts, count) + np.arange(total)
-        dx, dy = _BEAM_COS[beam], _BEAM_SIN[beam]
-        pex, pey = ex[seg], ey[seg]
-        pax, pay = ax[seg], ay[seg]
-        denom = dx * pey - dy * pex
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = (pax * pey - pay * pex) / denom
-            t = (pax * dy - pay * dx) / denom
-        ok = (r > 0.0) & (t >= -1e-9) & (t <= 1.0 + 1e-9)
+        # Each beam only meets walls whose angular span holds it, so it hits the wall's line
+        # inside the wall: range = (distance to the line) / cos(beam angle - normal angle).
+        cross = ax * ey - ay * ex  # |e| times the signed distance of the line from the sensor
+        length = np.hypot(ex, ey)
+        side = np.where(cross >= 0.0, 1.0, -1.0)
+        dist = np.abs(cross) / length
+        normal = np.arctan2(-side * ex, side * ey)  # direction from the sensor to the line
+        cos = np.cos(_BEAM_ANGLES_64[beam] - normal[seg])
+        with np.errstate(divide="ignore"):
+            r = dist[seg] / cos
+        ok = cos > 0.0
         np.minimum.at(out, beam[ok], r[ok])
         return out
 

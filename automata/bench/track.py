@@ -16,7 +16,11 @@ path) that assumes ideal kinematics, 2 laps x 3 seeds on the backyard terrain: a
 failed 0 of 48 turns, at 1.8 m/s 1, at 2.0 m/s 11, at 2.5 m/s 32 (T4-T7 nearly always),
 mostly by understeering into the outer wall; the same controller with a known understeer
 correction failed 0 at 2.0 m/s. 0.9 m made 1.6 m/s fail; 1.1 m changed little
-(tests/bench/test_sim_track_difficulty.py keeps the 1.6 and 2.5 m/s ends of this).
+(tests/bench/test_sim_track_difficulty.py keeps the 1.6 and 2.5 m/s ends of this). The
+planner's sampled-arc baseline (LiDAR free paths, 2 laps x 2 seeds, 32 turns per speed)
+failed 0 / 11 / 22 turns at 1.6 / 2.0 / 2.5 m/s with its carrot 1.3 m ahead, and 0 / 2 / 12
+when its curvature was corrected for the mean understeer; with the carrot 1.0 m ahead it turns
+in too late for T4 (two corners, 119 degrees, 1.3 m apart) and failed 10 / 15 / 23.
 
 Walls are straight segments (arcs are split into pieces of at most ``ARC_STEP_RAD``) in one
 array ``walls`` of shape (M, 4): ax, ay, bx, by, in metres in the map frame, each oriented so
