@@ -40,6 +40,7 @@ from automata.messages import Command, ImuSample, Odometry, Pose, Scan
 _NOISE_BLOCK = 4096  # bump draws fetched at once
 _ODOM_DEADBAND = 0.05  # m/s: |v| below this reads 0 (the odometry's own convention)
 _FOLLOW_WINDOW_M = 1.0  # path searched around the last position: a step moves < 0.5 m
+_IMU_BOOTED_NS = 2_500_000_000  # the VN-100's TimeStartup at t = 0: it booted before the run
 _MAX_DT = 0.1  # s per step: wall contact is checked once per step, so keep steps short
 
 
@@ -214,7 +215,8 @@ class Simulator:
             s = advance(s, car, self._speed_cmd, self._steer_cmd, g, h, noise)
             self._tacho += abs(s.wheel_speed) * h
             if self.config.imu and self._tick % self._imu_every == 0:
-                self._imu_out.append(self._imu.sample(self._now_ns, self._now_ns, s, g))
+                t_sensor = self._now_ns - self.config.start_ns + _IMU_BOOTED_NS
+                self._imu_out.append(self._imu.sample(self._now_ns, t_sensor, s, g))
         self.state = s
         return self._after_step()
 

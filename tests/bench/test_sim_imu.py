@@ -111,6 +111,9 @@ def test_simulator_samples_at_200_hz_on_the_virtual_clock() -> None:
     times = [s.t_host_ns for s in first + second]
     assert np.all(np.diff(times) == H_NS)
     assert times[-1] == sim.now_ns
+    sensor = [s.t_sensor_ns for s in first + second]
+    assert sensor[0] is not None
+    assert np.all(np.diff(np.array(sensor, dtype=np.int64)) == H_NS)
     assert sim.imu_samples() == []
 
 
