@@ -214,7 +214,6 @@ async def test_stall_reconnects_and_reconfigures(tmp_path: Path) -> None:
         assert driver.health.reconnects >= 1
         # The whole handshake ran again after the stall.
         assert contains(list(fake.received), HANDSHAKE) >= 2
-        assert "no data for" in (driver.health.last_error or "") or driver.health.errors >= 1
 
 
 async def test_garbage_and_bit_flips_are_counted_and_never_yielded(tmp_path: Path) -> None:

@@ -17,7 +17,8 @@ small Gaussian noise from a seeded RNG.
 Faults: ``stall()``/``resume()`` (the sensor hangs: no output, no replies), ``garbage(n)``,
 ``flip_bits(n)`` (one bit of each of the next n output frames), ``drop(n)`` (the next n
 output frames are never sent: a gap in sensor time), ``slow(factor)`` (frames come
-``factor`` times less often while TimeStartup still steps one period: a clock running slow),
+``factor`` times less often while TimeStartup still steps one period: a clock running slow;
+it outlasts reboots until ``slow(1.0)``),
 ``refuse(register, code)``, ``misreport(register, values)``, and ``unplug()``/``replug()``
 (the pty closes and comes back at the same symlink; the sensor boots again).
 """
