@@ -27,13 +27,12 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import termios
 import time
 from collections.abc import Callable
 from typing import TypeVar
 
 from automata.config import ImuConfig
-from automata.drivers.errors import DeviceTimeout, HandshakeError, LinkLost
+from automata.drivers.errors import DeviceTimeout, HandshakeError
 from automata.drivers.health import Health
 from automata.drivers.reconnect import keep_connected
 from automata.drivers.serial_link import SerialLink
@@ -86,29 +85,6 @@ def binary_output(rate_hz: float) -> BinaryOutput:
     return BinaryOutput.at_rate(rate_hz, AsyncMode.PORT1, common=BINARY_FIELDS)
 
 
-class _VminLink(SerialLink):
-    """SerialLink with VMIN=1 on the tty.
-
-    pyserial leaves VMIN=0, under which a non-blocking read of an idle tty returns b"" (not
-    EAGAIN), and SerialLink takes b"" for a vanished device. With VMIN=1 an idle read raises
-    EAGAIN and b"" only comes from a hangup. Drop this once SerialLink.open does it itself.
-    """
-
-    def open(self) -> None:
-        super().open()
-        ser = self._serial
-        if ser is None:  # pragma: no cover - super().open() either set it or raised
-            return
-        try:
-            attrs = termios.tcgetattr(ser.fileno())
-            attrs[6][termios.VMIN] = 1
-            attrs[6][termios.VTIME] = 0
-            termios.tcsetattr(ser.fileno(), termios.TCSANOW, attrs)
-        except termios.error as e:
-            self.close()
-            raise LinkLost(f"{self.port}: cannot set VMIN: {e}") from e
-
-
 class Vn100Driver:
     """The VN-100 on ``cfg.port``; samples on ``topic``, state in ``health``."""
 
@@ -140,7 +116,7 @@ class Vn100Driver:
         await keep_connected(self._session, self.health, log)
 
     async def _session(self) -> None:
-        link = _VminLink(self.cfg.port, self.cfg.baud)
+        link = SerialLink(self.cfg.port, self.cfg.baud)
         link.open()
         try:
             self.start_stream()
