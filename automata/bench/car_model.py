@@ -12,8 +12,9 @@ State is at the base (the rear axle centre), map frame, heading CCW from +x. One
 - ground speed = wheel speed * (1 - slip) (longitudinal slip that odometry cannot see);
 - yaw: the kinematic curvature tan(delta)/wheelbase is reduced by understeer,
   c_eff = c / (1 + understeer * v^2), capped so that v^2 * |c_eff| <= friction * g; the yaw
-  rate follows v * c_eff with the ground's ``yaw_lag`` and is kicked by bumps
-  (``bump_yaw`` * roughness * v, a random walk the ideal model cannot know about);
+  rate follows v * c_eff with the ground's ``yaw_lag``, is kicked by bumps
+  (``bump_yaw`` * roughness * v, a random walk the ideal model cannot know about) and is
+  capped so that |v * yaw rate| <= friction * g;
 - side slip: the rear axle drifts to the outside of the turn by beta = -side_slip * a_lat
   (rad), lagged like the yaw rate; the position moves along heading + beta.
 
@@ -138,6 +139,9 @@ def advance(
     alpha = 1.0 - math.exp(-h / ground.yaw_lag)
     r = s.yaw_rate + (v * curvature - s.yaw_rate) * alpha
     r += p.bump_yaw * ground.roughness * abs(v) * math.sqrt(h) * noise
+    # Whatever the lag left over from a slower moment, the tyres cannot hold more than mu*g.
+    r_cap = traction / max(abs(v), 1e-9)
+    r = min(max(r, -r_cap), r_cap)
     beta_target = -p.side_slip * v * r
     beta = s.side_slip + (beta_target - s.side_slip) * alpha
 

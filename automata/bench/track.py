@@ -13,9 +13,9 @@ walls between them vanish; on the shipped tracks none do (a test checks it).
 The width, ``CORRIDOR_WIDTH`` = 1.0 m wall to wall (0.36 m either side of the 0.281 m wide car
 on the centre line), was chosen with a pure-pursuit test controller (carrot 1.3 m ahead on the
 path) that assumes ideal kinematics, 2 laps x 3 seeds on the backyard terrain: at 1.6 m/s it
-failed 0 of 48 turns, at 1.8 m/s 1, at 2.0 m/s 11, at 2.5 m/s 32 (T4-T7 nearly always),
+failed 0 of 48 turns, at 1.8 m/s 1, at 2.0 m/s 12, at 2.5 m/s 34 (T4-T7 nearly always),
 mostly by understeering into the outer wall; the same controller with a known understeer
-correction failed 0 at 2.0 m/s. 0.9 m made 1.6 m/s fail; 1.1 m changed little
+correction failed 1 at 2.0 m/s. 0.9 m made 1.6 m/s fail; 1.1 m changed little
 (tests/bench/test_sim_track_difficulty.py keeps the 1.6 and 2.5 m/s ends of this). The
 planner's sampled-arc baseline (LiDAR free paths, 2 laps x 2 seeds, 32 turns per speed)
 failed 0 / 11 / 22 turns at 1.6 / 2.0 / 2.5 m/s with its carrot 1.3 m ahead, and 0 / 2 / 12
