@@ -115,6 +115,23 @@ class SerialLink:
                 return data
             await self._wait_readable()
 
+    async def read_within(self, timeout_s: float) -> bytes | None:
+        """The next bytes, or None if none arrive within ``timeout_s``. Raises LinkLost.
+
+        Not asyncio.wait_for: on Python 3.10/3.11 it swallows a cancellation that arrives
+        just as the read completes, and a driver would keep running after being cancelled.
+        asyncio.wait always lets the cancellation through.
+        """
+        read = asyncio.ensure_future(self.read())
+        try:
+            done, _ = await asyncio.wait({read}, timeout=timeout_s)
+        finally:
+            if not read.done():
+                read.cancel()
+                # Let it unregister its fd reader before the caller closes the link.
+                await asyncio.wait({read})
+        return read.result() if done else None
+
     def _read_now(self) -> bytes:
         if self._serial is None:
             raise LinkLost(f"{self.port}: not open")

@@ -231,9 +231,8 @@ class VescDriver:
             link.write(request)
             deadline = loop.time() + FW_VERSION_TIMEOUT_S
             while (remaining := deadline - loop.time()) > 0:
-                try:
-                    data = await asyncio.wait_for(link.read(), remaining)
-                except asyncio.TimeoutError:
+                data = await link.read_within(remaining)
+                if data is None:
                     break
                 messages = decoder.feed(data)
                 self._count_decoder(decoder.stats)

@@ -175,7 +175,7 @@ class Vn100Driver:
         loop = asyncio.get_running_loop()
         deadline = loop.time() + REPLY_TIMEOUT_S
         while True:
-            data = await _read_within(link, max(deadline - loop.time(), 0.001))
+            data = await link.read_within(max(deadline - loop.time(), 0.001))
             if data is None:
                 raise DeviceTimeout(f"{what}: no reply within {REPLY_TIMEOUT_S} s")
             for msg in self._feed(data):
@@ -201,7 +201,7 @@ class Vn100Driver:
         stall_ns = int(self.stall_timeout_s * 1e9)
         self._last_packet = self.clock()
         while True:
-            data = await _read_within(link, self.stall_timeout_s)
+            data = await link.read_within(self.stall_timeout_s)
             if data is None:
                 raise DeviceTimeout(f"no data for {self.stall_timeout_s} s")
             now = self.clock()
@@ -309,24 +309,6 @@ class Vn100Driver:
         elif st.dropped_bytes > dropped:
             self.health.record_error("garbage", f"{st.dropped_bytes - dropped} bytes dropped")
         return messages
-
-
-async def _read_within(link: SerialLink, timeout_s: float) -> bytes | None:
-    """The next bytes from ``link``, or None if none arrive within ``timeout_s``.
-
-    Not asyncio.wait_for: on Python 3.10/3.11 it swallows a cancellation that arrives just as
-    the read completes, and run() would keep streaming after being cancelled. asyncio.wait
-    always lets the cancellation through.
-    """
-    read = asyncio.ensure_future(link.read())
-    try:
-        done, _ = await asyncio.wait({read}, timeout=timeout_s)
-    finally:
-        if not read.done():
-            read.cancel()
-            # Let it unregister its fd reader before the session closes the link.
-            await asyncio.wait({read})
-    return read.result() if done else None
 
 
 def _asy_echo(state: str) -> Callable[[Message], Sentence | None]:
