@@ -49,7 +49,7 @@ def training_record(result: TrainResult) -> dict[str, Any]:
         "seconds": result.seconds,
         "train_loss": list(result.train_loss),
         "val_loss": list(result.val_loss),
-        "torch_version": torch.__version__,
+        "torch_version": str(torch.__version__),  # TorchVersion would not load weights-only
     }
 
 

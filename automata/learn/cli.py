@@ -66,7 +66,12 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
             default=d.h_curvature,
             help="loss weight of the curvature error",
         )
-        parser.add_argument("--threads", type=int, default=0, help="torch threads (0: all cores)")
+        parser.add_argument(
+            "--threads",
+            type=int,
+            default=1,
+            help="torch threads (0: all cores; 1 is fastest for batch 64)",
+        )
         parser.add_argument("--no-progress", action="store_true", help="no progress bar")
         parser.add_argument(
             "--no-dynamic",

@@ -28,6 +28,15 @@ _ORT_ERRORS = (
 )
 
 
+def session_options() -> ort.SessionOptions:
+    """One intra-op thread: batch-1 graphs this small lose more to thread hand-offs than
+    they gain, and a spinning pool fights every other process for the cores."""
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    return opts
+
+
 @dataclass(frozen=True)
 class OnnxModel:
     path: Path
@@ -57,7 +66,9 @@ def load_model(path: str | Path) -> OnnxModel:
     if not path.is_file():
         raise ModelError(f"{path}: no such model file")
     try:
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(
+            str(path), session_options(), providers=["CPUExecutionProvider"]
+        )
     except _ORT_ERRORS as e:
         raise ModelError(f"{path}: cannot load as ONNX: {e}") from e
     meta = dict(session.get_modelmeta().custom_metadata_map)

@@ -29,6 +29,7 @@ from torch import nn
 
 from automata.control import model_interface as mi
 from automata.learn.errors import ExportError, ParityError
+from automata.learn.evaluate import session_options
 from automata.learn.train import predict
 
 OPSET: Final = 18
@@ -155,7 +156,7 @@ def _run(session: ort.InferenceSession, kind: mi.ModelKind, imu: Any, desired: A
 def _parity_batch1(
     data: bytes, kind: mi.ModelKind, imu: npt.NDArray[np.float32], desired: npt.NDArray[np.float32]
 ) -> npt.NDArray[np.float32]:
-    s = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
+    s = ort.InferenceSession(data, session_options(), providers=["CPUExecutionProvider"])
     out = np.empty_like(desired)
     for i in range(desired.shape[0]):
         out[i] = _run(s, kind, imu[i : i + 1], desired[i : i + 1])[0]
@@ -198,7 +199,7 @@ def export(
     dyn_parity = None
     if dynamic_batch:
         dyn_data = _finish(_to_onnx(model, kind, imu_window, dynamic=True), meta, path)
-        s = ort.InferenceSession(dyn_data, providers=["CPUExecutionProvider"])
+        s = ort.InferenceSession(dyn_data, session_options(), providers=["CPUExecutionProvider"])
         dyn_parity = float(np.max(np.abs(_run(s, kind, imu, desired) - reference)))
         if not dyn_parity <= PARITY_TOLERANCE:
             raise ParityError(

@@ -6,8 +6,11 @@
 - ``AblationIKD`` f_A: the desired motion alone, 2 -> 32 -> 32 -> 2.
 
 ReLU after every hidden layer, none after an output. Inputs are standardised with the
-training split's per-channel mean and std, outputs de-standardised with the labels' mean and
-std; all of it is in buffers, so the exported graph carries it.
+training split's per-channel mean and std. The output is scaled as a correction to ideal
+kinematics: command = desired + (out * std + mean) of (command - desired) over the training
+split. The network's job is then what the terrain changes, and off its training data it
+stays near ideal kinematics instead of wandering. All of it is in buffers, so the exported
+graph takes and returns raw SI units.
 """
 
 from __future__ import annotations
@@ -34,8 +37,8 @@ class Normalisation:
     imu_std: npt.NDArray[np.float32]
     desired_mean: npt.NDArray[np.float32]  # [2]
     desired_std: npt.NDArray[np.float32]
-    command_mean: npt.NDArray[np.float32]  # [2]
-    command_std: npt.NDArray[np.float32]
+    correction_mean: npt.NDArray[np.float32]  # [2] of command - desired
+    correction_std: npt.NDArray[np.float32]
 
     @staticmethod
     def fit(
@@ -53,7 +56,7 @@ class Normalisation:
 
         im, isd = ms(imu.reshape(-1, imu.shape[-1]))
         dm, dsd = ms(desired)
-        cm, csd = ms(command)
+        cm, csd = ms(command.astype(np.float64) - desired.astype(np.float64))
         return Normalisation(im, isd, dm, dsd, cm, csd)
 
     def as_dict(self) -> dict[str, list[float]]:
@@ -69,8 +72,8 @@ _FIELDS = (
     "imu_std",
     "desired_mean",
     "desired_std",
-    "command_mean",
-    "command_std",
+    "correction_mean",
+    "correction_std",
 )
 
 
@@ -86,21 +89,21 @@ def _mlp(*sizes: int) -> nn.Sequential:
 class _Scaled(nn.Module):
     desired_mean: Tensor
     desired_std: Tensor
-    command_mean: Tensor
-    command_std: Tensor
+    correction_mean: Tensor
+    correction_std: Tensor
 
     def __init__(self, norm: Normalisation) -> None:
         super().__init__()
         self.register_buffer("desired_mean", torch.from_numpy(norm.desired_mean.copy()))
         self.register_buffer("desired_std", torch.from_numpy(norm.desired_std.copy()))
-        self.register_buffer("command_mean", torch.from_numpy(norm.command_mean.copy()))
-        self.register_buffer("command_std", torch.from_numpy(norm.command_std.copy()))
+        self.register_buffer("correction_mean", torch.from_numpy(norm.correction_mean.copy()))
+        self.register_buffer("correction_std", torch.from_numpy(norm.correction_std.copy()))
 
     def _desired(self, desired: Tensor) -> Tensor:
         return (desired - self.desired_mean) / self.desired_std
 
-    def _command(self, out: Tensor) -> Tensor:
-        return out * self.command_std + self.command_mean
+    def _command(self, desired: Tensor, out: Tensor) -> Tensor:
+        return desired + out * self.correction_std + self.correction_mean
 
 
 class LearnedIKD(_Scaled):
@@ -120,11 +123,12 @@ class LearnedIKD(_Scaled):
 
     def forward(self, imu: Tensor, desired: Tensor) -> Tensor:
         x = ((imu - self.imu_mean) / self.imu_std).reshape(imu.shape[0], self.imu_window * 6)
-        out: Tensor = self._command(self.normalised(x, self._desired(desired)))
+        out: Tensor = self._command(desired, self.normalised(x, self._desired(desired)))
         return out
 
     def normalised(self, imu_flat_n: Tensor, desired_n: Tensor) -> Tensor:
-        """The network between the scalings: standardised inputs [B, 600] and [B, 2]."""
+        """The network between the scalings: standardised inputs [B, 600] and [B, 2], the
+        standardised correction out."""
         out: Tensor = self.head(torch.cat([self.encoder(imu_flat_n), desired_n], dim=1))
         return out
 
@@ -139,7 +143,7 @@ class AblationIKD(_Scaled):
         self.head = _mlp(2, 32, 32, 2)
 
     def forward(self, desired: Tensor) -> Tensor:
-        out: Tensor = self._command(self.normalised(None, self._desired(desired)))
+        out: Tensor = self._command(desired, self.normalised(None, self._desired(desired)))
         return out
 
     def normalised(self, imu_flat_n: Tensor | None, desired_n: Tensor) -> Tensor:

@@ -1,8 +1,8 @@
 """Training: Adam, batches of 64 indexed from preloaded tensors, early stopping, seeded.
 
-The optimisation runs in the standardised space the networks compute in: the inputs are
-standardised once, not per batch, and the loss weights become h * command_std^2, which is
-exactly ||u - f||_H^2 in SI units. Losses reported are in SI units (H-weighted MSE).
+The optimisation runs in the standardised space the networks compute in: inputs and the
+correction target are standardised once, not per batch, and the loss weights become
+h * correction_std^2, which makes the loss exactly ||u - f||_H^2 in SI units, as reported.
 """
 
 from __future__ import annotations
@@ -45,7 +45,9 @@ class TrainConfig:
     seed: int = 0
     h_speed: float = 1.0  # H = diag(h_speed, h_curvature): (m/s)^-2 and m^2
     h_curvature: float = 1.0
-    threads: int = 0  # 0: every core this process may use
+    # One thread: a batch of 64 is too small a matmul to split well, and a parallel region
+    # stalls whenever another process holds one of the cores (3-5x slower on a shared box).
+    threads: int = 1  # 0: every core this process may use
 
     def __post_init__(self) -> None:
         if self.batch_size < 1 or self.max_epochs < 1 or self.patience < 1:
@@ -102,11 +104,12 @@ def _standardised(
 ) -> tuple[Tensor, Tensor, Tensor]:
     imu = (ds.imu[idx] - norm.imu_mean) / norm.imu_std
     desired = (ds.desired[idx] - norm.desired_mean) / norm.desired_std
-    command = (ds.command[idx] - norm.command_mean) / norm.command_std
+    correction = ds.command[idx] - ds.desired[idx]
+    target = (correction - norm.correction_mean) / norm.correction_std
     return (
         torch.from_numpy(np.ascontiguousarray(imu.reshape(len(idx), -1), dtype=np.float32)),
         torch.from_numpy(np.ascontiguousarray(desired, dtype=np.float32)),
-        torch.from_numpy(np.ascontiguousarray(command, dtype=np.float32)),
+        torch.from_numpy(np.ascontiguousarray(target, dtype=np.float32)),
     )
 
 
@@ -129,7 +132,7 @@ def train(
         x_tr, d_tr, c_tr = _standardised(ds, tr, norm)
         x_va, d_va, c_va = _standardised(ds, va, norm)
         h = torch.tensor([cfg.h_speed, cfg.h_curvature], dtype=torch.float32)
-        weight = h * torch.from_numpy(norm.command_std).square()  # standardised -> SI loss
+        weight = h * torch.from_numpy(norm.correction_std).square()  # standardised -> SI
         net = cast(Callable[[Tensor | None, Tensor], Tensor], model.normalised)
         opt = torch.optim.Adam(
             model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True

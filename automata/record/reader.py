@@ -12,6 +12,7 @@ import json
 import logging
 import os
 import struct
+import zlib
 from collections.abc import Collection, Iterable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -38,6 +39,7 @@ MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
 # counted (``FileReport.late``) rather than yielded out of order.
 REORDER_WINDOW_NS: Final = 1_000_000_000
 _HEAD: Final = struct.Struct("<BQ")
+_MESSAGE: Final = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 # What a torn or damaged record can raise while being parsed.
 _PARSE_ERRORS: Final = (McapError, struct.error, ValueError, zstandard.ZstdError, EOFError)
 
@@ -105,7 +107,7 @@ def _records(f: IO[bytes], report: FileReport) -> Iterator[McapRecord]:
         stream = ReadDataStream(BytesIO(body))
         try:
             if opcode == Opcode.CHUNK:
-                yield from breakup_chunk(Chunk.read(stream), validate_crc=True)
+                yield from _chunk_records(Chunk.read(stream))
             elif opcode == Opcode.CHANNEL:
                 yield Channel.read(stream)
             elif opcode == Opcode.MESSAGE:
@@ -122,6 +124,38 @@ def _records(f: IO[bytes], report: FileReport) -> Iterator[McapRecord]:
         except _PARSE_ERRORS as e:
             report.stop = f"damaged record at byte {offset}: {e}"
             return
+
+
+def _chunk_records(chunk: Chunk) -> Iterator[McapRecord]:
+    """The records of a chunk; messages parsed with one struct call each (the hot path)."""
+    if chunk.compression == "zstd":
+        data = zstandard.decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:  # lz4 and anything newer: the library's own path
+        yield from breakup_chunk(chunk, validate_crc=True)
+        return
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise ValueError("chunk CRC mismatch")
+    view = memoryview(data)
+    pos, end = 0, len(data)
+    while pos < end:
+        opcode, length = _HEAD.unpack_from(data, pos)
+        body = pos + _HEAD.size
+        pos = body + length
+        if pos > end:
+            raise ValueError("record overruns its chunk")
+        if opcode == Opcode.MESSAGE:
+            channel_id, sequence, log_time, publish_time = _MESSAGE.unpack_from(data, body)
+            yield Message(
+                channel_id=channel_id,
+                sequence=sequence,
+                log_time=log_time,
+                publish_time=publish_time,
+                data=bytes(view[body + _MESSAGE.size : pos]),
+            )
+        elif opcode == Opcode.CHANNEL:
+            yield Channel.read(ReadDataStream(BytesIO(data[body:pos])))
 
 
 def _unflatten(flat: dict[str, str]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import pytest
 from mcap.reader import make_reader
 
 from automata.messages import Command, ImuSample, Odometry
+from automata.record import codec
 from automata.record import reader as reader_mod
 from automata.record import writer as writer_mod
 from automata.record.codec import Message
@@ -119,13 +120,13 @@ def test_two_sessions_are_kept_apart(tmp_path: Path) -> None:
 
 def test_put_never_blocks_and_counts_drops(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     release = threading.Event()
-    real_encode = writer_mod.encode
+    real_encode = codec.encode
 
     def stalled_encode(topic: str, message: Message) -> bytes:
         release.wait(30)  # the disk (here: the encoder) stalls until the test lets it go
         return real_encode(topic, message)
 
-    monkeypatch.setattr(writer_mod, "encode", stalled_encode)
+    monkeypatch.setattr("automata.record.writer.encode", stalled_encode)
     w = RecordingWriter(tmp_path, queue_size=8)
     results = [w.put("/imu", i, _imu(i)) for i in range(100)]
     release.set()

@@ -1,0 +1,111 @@
+"""`automata train | export | evaluate-model`: one command from a recording to a verified model."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import onnx
+import pytest
+
+from automata.cli import main
+from automata.control import model_interface as mi
+from automata.learn import cli as learn_cli
+from automata.learn.train import TrainConfig
+from automata.messages import ImuSample
+from automata.record.writer import RecordingWriter
+
+
+def test_train_export_evaluate(
+    synthetic_files: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "models" / "grass.onnx"
+    data = [str(p) for p in synthetic_files]
+    argv = ["train", "--data", *data, "--out", str(out), "--epochs", "2", "--no-progress"]
+    assert main([*argv, "--no-dynamic"]) == 0
+    printed = capsys.readouterr().out
+    assert "ideal kinematics" in printed
+    assert "parity onnxruntime vs torch" in printed
+    for suffix in (".onnx", ".pt", ".card.md", ".card.json", ".loss.png"):
+        assert (out.parent / f"grass{suffix}").is_file(), suffix
+    card = json.loads((out.parent / "grass.card.json").read_text())
+    assert card["model"]["kind"] == "learned"
+    assert set(card["metrics"]["validation_rmse"]) == {"learned", "ablation", "ideal kinematics"}
+    assert card["export"]["parity_max_abs"] <= card["export"]["parity_tolerance"]
+    assert card["data"]["sources"][0]["path"] == data[0]
+    assert "| low_speed |" in (out.parent / "grass.card.md").read_text()
+    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    assert meta[mi.META_DATA_HASH] == card["data"]["content_hash"]
+
+    again = tmp_path / "again.onnx"
+    assert main(["export", str(out.with_suffix(".pt")), "--out", str(again), "--no-dynamic"]) == 0
+    assert again.is_file()
+    assert (tmp_path / "again.card.json").is_file()
+    meta2 = {p.key: p.value for p in onnx.load(str(again)).metadata_props}
+    assert meta2[mi.META_DATA_HASH] == meta[mi.META_DATA_HASH]
+    capsys.readouterr()
+
+    assert main(["evaluate-model", str(out), "--data", *data, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["kind"] == "learned"
+    assert result["samples"] > 1000
+    assert set(result["rmse"]) == {"model (learned)", "ideal kinematics"}
+
+
+def test_unusable_data_names_the_file_and_rule(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with RecordingWriter(tmp_path / "rec") as w:
+        for i in range(300):
+            t = 10**9 + i * 5_000_000
+            w.put("/imu", t, ImuSample(t, None, (0.0, 0.0, -9.81), (0.0, 0.0, 0.0)))
+    status = main(["train", "--data", str(w.files[0]), "--out", str(tmp_path / "m.onnx")])
+    assert status == 1
+    err = capsys.readouterr().err
+    assert str(w.files[0]) in err
+    assert "needs /command/final" in err
+    assert not (tmp_path / "m.onnx").exists()
+
+
+def test_bad_arguments_exit_non_zero(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"junk")
+    assert main(["evaluate-model", str(junk), "--data", str(junk)]) == 1
+    assert "cannot load as ONNX" in capsys.readouterr().err
+    assert main(["export", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.onnx")]) == 1
+    assert "no such checkpoint" in capsys.readouterr().err
+    assert main(["train", "--data", str(junk), "--out", str(tmp_path / "x.txt")]) == 1
+    assert "must name an .onnx file" in capsys.readouterr().err
+
+
+def test_parser_defaults_are_the_training_defaults() -> None:
+    p = argparse.ArgumentParser()
+    learn_cli.configure(p, "train")
+    args = p.parse_args(["--data", "x.mcap", "--out", "m.onnx"])
+    cfg = TrainConfig()
+    assert (args.epochs, args.patience, args.seed) == (cfg.max_epochs, cfg.patience, cfg.seed)
+    assert (args.h_speed, args.h_curvature, args.threads) == (
+        cfg.h_speed,
+        cfg.h_curvature,
+        cfg.threads,
+    )
+    assert dataclasses.fields(TrainConfig)  # a frozen dataclass, as the CLI restates it
+
+
+def test_building_the_commands_does_not_import_torch() -> None:
+    code = textwrap.dedent(
+        """
+        import argparse, sys
+        import automata.learn.cli as c
+        for name in ("train", "export", "evaluate-model"):
+            c.configure(argparse.ArgumentParser(), name)
+        import automata.learn.dataset, automata.learn.evaluate
+        sys.exit(1 if "torch" in sys.modules else 0)
+        """
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

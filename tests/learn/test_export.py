@@ -1,0 +1,153 @@
+"""Export: one self-contained ONNX file honouring the model contract, verified against torch."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from automata.control import model_interface as mi
+from automata.learn.dataset import Dataset
+from automata.learn.errors import ModelError, ParityError
+from automata.learn.evaluate import evaluate, load_model
+from automata.learn.export import PARITY_TOLERANCE, ExportReport, dynamic_path_for, export
+from automata.learn.nets import Normalisation, make_model
+from automata.learn.train import predict
+
+
+def _model(kind: mi.ModelKind, ds: Dataset) -> torch.nn.Module:
+    tr = ds.train_index
+    torch.manual_seed(0)
+    return make_model(kind, Normalisation.fit(ds.imu[tr], ds.desired[tr], ds.command[tr])).eval()
+
+
+@pytest.fixture(scope="module")
+def exported(
+    synthetic_dataset: Dataset, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, tuple[torch.nn.Module, ExportReport]]:
+    out = tmp_path_factory.mktemp("models")
+    va = synthetic_dataset.val_index
+    done = {}
+    kinds: tuple[mi.ModelKind, ...] = ("learned", "ablation")
+    for kind in kinds:
+        model = _model(kind, synthetic_dataset)
+        report = export(
+            model,
+            kind,
+            out / f"{kind}.onnx",
+            data_hash=synthetic_dataset.content_hash,
+            imu=synthetic_dataset.imu[va],
+            desired=synthetic_dataset.desired[va],
+            dynamic_batch=kind == "learned",
+        )
+        done[kind] = (model, report)
+    return done
+
+
+@pytest.mark.parametrize("kind", ["learned", "ablation"])
+def test_file_is_self_contained_and_honours_the_contract(
+    kind: str, exported: dict[str, tuple[torch.nn.Module, ExportReport]], synthetic_dataset: Dataset
+) -> None:
+    _, report = exported[kind]
+    assert sorted(p.name for p in report.path.parent.glob(f"{kind}*")) == sorted(
+        [f"{kind}.onnx"] + (["learned.dynamic.onnx"] if kind == "learned" else [])
+    )  # no external data file beside it
+    proto = onnx.load(str(report.path), load_external_data=False)
+    assert all(i.data_location != onnx.TensorProto.EXTERNAL for i in proto.graph.initializer)
+    assert max(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx")) >= 17
+    shapes = {
+        i.name: [d.dim_value for d in i.type.tensor_type.shape.dim] for i in proto.graph.input
+    }
+    want = {mi.INPUT_DESIRED: [1, 2]}
+    if kind == "learned":
+        want[mi.INPUT_IMU] = [1, mi.IMU_WINDOW, 6]
+    assert shapes == want
+    assert [o.name for o in proto.graph.output] == [mi.OUTPUT_COMMAND]
+    meta = {p.key: p.value for p in proto.metadata_props}
+    for key, value in mi.expected_metadata(kind).items():  # type: ignore[arg-type]
+        assert meta[key] == value
+    assert meta[mi.META_DATA_HASH] == synthetic_dataset.content_hash
+    assert meta[mi.META_CREATED]
+    assert meta[mi.META_PACKAGE_VERSION]
+    assert report.parity_max_abs <= PARITY_TOLERANCE
+    assert report.parity_samples == len(synthetic_dataset.val_index)
+
+
+def test_onnxruntime_matches_torch_in_raw_si_units(
+    exported: dict[str, tuple[torch.nn.Module, ExportReport]], synthetic_dataset: Dataset
+) -> None:
+    model, report = exported["learned"]
+    va = synthetic_dataset.val_index[:50]
+    imu, desired = synthetic_dataset.imu[va], synthetic_dataset.desired[va]
+    ref = predict(model, imu, desired)
+    s = ort.InferenceSession(str(report.path), providers=["CPUExecutionProvider"])
+    for i in range(len(va)):
+        (out,) = s.run(None, {"imu": imu[i : i + 1], "desired": desired[i : i + 1]})
+        np.testing.assert_allclose(out[0], ref[i], atol=PARITY_TOLERANCE)
+    # The dynamic twin takes any batch and agrees.
+    assert report.dynamic_path == dynamic_path_for(report.path)
+    dyn = ort.InferenceSession(str(report.dynamic_path), providers=["CPUExecutionProvider"])
+    (batch,) = dyn.run(None, {"imu": imu, "desired": desired})
+    np.testing.assert_allclose(batch, ref, atol=PARITY_TOLERANCE)
+    assert report.parity_dynamic_max_abs is not None
+    assert report.parity_dynamic_max_abs <= PARITY_TOLERANCE
+
+
+def test_parity_failure_fails_the_export_and_writes_nothing(
+    synthetic_dataset: Dataset, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def off_by_a_bit(model: torch.nn.Module, imu: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        return predict(model, imu, desired) + 1e-3
+
+    monkeypatch.setattr("automata.learn.export.predict", off_by_a_bit)
+    va = synthetic_dataset.val_index[:20]
+    with pytest.raises(ParityError, match="differs from torch"):
+        export(
+            _model("ablation", synthetic_dataset),
+            "ablation",
+            tmp_path / "bad.onnx",
+            data_hash="sha256:x",
+            imu=synthetic_dataset.imu[va],
+            desired=synthetic_dataset.desired[va],
+            dynamic_batch=False,
+        )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_policy_contract_loads_it(
+    exported: dict[str, tuple[torch.nn.Module, ExportReport]], synthetic_dataset: Dataset
+) -> None:
+    # automata/control/ikd.py (the car's policy) is written concurrently; until then this
+    # checks the file with onnxruntime against the same contract (model_interface).
+    for kind in ("learned", "ablation"):
+        model = load_model(exported[kind][1].path)
+        assert model.kind == kind
+        assert model.batch == 1
+    va = synthetic_dataset.val_index
+    table = evaluate(
+        load_model(exported["learned"][1].dynamic_path),  # type: ignore[arg-type]
+        synthetic_dataset.imu[va],
+        synthetic_dataset.desired[va],
+        synthetic_dataset.command[va],
+    )
+    assert set(table) == {"model (learned)", "ideal kinematics"}
+
+
+def test_a_model_with_wrong_metadata_is_refused(
+    exported: dict[str, tuple[torch.nn.Module, ExportReport]], tmp_path: Path
+) -> None:
+    proto = onnx.load(str(exported["learned"][1].path))
+    for p in proto.metadata_props:
+        if p.key == mi.META_IMU_RATE_HZ:
+            p.value = "100"
+    bad = tmp_path / "bad.onnx"
+    onnx.save(proto, str(bad))
+    with pytest.raises(ModelError, match=r"automata\.imu_rate_hz='100'"):
+        load_model(bad)
+    (tmp_path / "junk.onnx").write_bytes(b"junk")
+    with pytest.raises(ModelError, match="cannot load"):
+        load_model(tmp_path / "junk.onnx")
