@@ -10,6 +10,10 @@
   the numpy reference forward pass;
 - step: tracker update + carrot + baseline + learned IKD policy with a ready IMU window.
 
+The ONNX graph is built by ``tests/control/onnx_models.py`` with the op sequence the torch
+exporter writes for ``automata.learn.nets``; the table adds the same network with the IMU
+standardisation folded into the first layer (not in the JSON).
+
 Figures, not a test: targets on the 2-core dev machine are ONNX p50 <= 20 us, p99 <= 60 us
 and at most half of torch's, full step p99 <= 1 ms. With --json: one JSON object.
 """
@@ -153,6 +157,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = onnx_models.write_model(Path(tmp) / "learned.onnx", weights)
         model = OnnxIkdModel(path, "learned")
+        folded_path = onnx_models.write_model(
+            Path(tmp) / "folded.onnx", weights, fold_imu_normalisation=True
+        )
+        folded = OnnxIkdModel(folded_path, "learned")
         window = ImuWindow(max_age_s=0.020)
         t_ns = 0
         for _ in range(IMU_WINDOW):
@@ -192,6 +200,7 @@ def main() -> None:
         for name, fn, n in (
             ("baseline", run_baseline, n_slow),
             ("onnx", lambda _: model.infer(2.0, 0.5, imu), n_fast),
+            ("onnx_folded", lambda _: folded.infer(2.0, 0.5, imu), n_fast),
             ("torch", torch_call, n_slow),
             ("numpy", lambda _: forward(weights, desired_np, imu[None]), n_slow),
             ("step", full_step, n_slow),
@@ -203,17 +212,18 @@ def main() -> None:
         print(json.dumps({k: round(figures[k], 2) for k in KEYS}))
         return
     print(f"control step latency, {n_slow} calls ({n_fast} for onnx), us per call")
-    print(f"{'':10}{'p50':>10}{'p99':>10}   target")
+    print(f"{'':12}{'p50':>10}{'p99':>10}   target")
     targets = {
         "baseline": "",
         "onnx": "p50 <= 20, p99 <= 60, <= torch / 2",
+        "onnx_folded": "(IMU standardisation folded into layer 1)",
         "torch": "",
         "numpy": "",
         "step": "p99 <= 1000",
     }
     for name, target in targets.items():
         p50, p99 = figures[f"{name}_p50_us"], figures[f"{name}_p99_us"]
-        print(f"{name:10}{p50:10.1f}{p99:10.1f}   {target}")
+        print(f"{name:12}{p50:10.1f}{p99:10.1f}   {target}")
     print(f"onnx / torch p50: {figures['onnx_p50_us'] / figures['torch_p50_us']:.2f}")
     print(
         "max |difference| vs numpy: onnx "

@@ -49,8 +49,15 @@ def build_model(
     imu_name: str = mi.INPUT_IMU,
     desired_name: str = mi.INPUT_DESIRED,
     output_name: str = mi.OUTPUT_COMMAND,
+    fold_imu_normalisation: bool = False,
 ) -> onnx.ModelProto:
-    """The IKD graph for ``weights`` (batch 1, or a named dynamic batch dimension)."""
+    """The IKD graph for ``weights`` (batch 1, or a named dynamic batch dimension).
+
+    By default the graph has the op sequence the torch exporter writes for
+    ``automata.learn.nets`` (Sub, Div, Reshape, Gemm, Relu, ...). ``fold_imu_normalisation``
+    instead folds the IMU standardisation into the first encoder layer (W / std, b - W mean /
+    std), the same function with two fewer broadcasting ops on the 600 inputs.
+    """
     init: list[onnx.TensorProto] = []
     nodes: list[onnx.NodeProto] = []
 
@@ -82,13 +89,25 @@ def build_model(
                 imu_name, TensorProto.FLOAT, [batch, weights.imu_window, len(mi.IMU_CHANNELS)]
             )
         )
-        im = const("imu_mean", weights.imu_mean)
-        isd = const("imu_std", weights.imu_std)
         flat = const("flat_shape", np.array([-1, weights.imu_window * 6], np.int64))
-        nodes.append(helper.make_node("Sub", [imu_name, im], ["imu_centred"]))
-        nodes.append(helper.make_node("Div", ["imu_centred", isd], ["imu_norm"]))
-        nodes.append(helper.make_node("Reshape", ["imu_norm", flat], ["imu_flat"]))
-        embedding = mlp("encoder", weights.encoder, "imu_flat")
+        encoder = weights.encoder
+        if fold_imu_normalisation:
+            mean = np.tile(weights.imu_mean.astype(np.float64), weights.imu_window)
+            std = np.tile(weights.imu_std.astype(np.float64), weights.imu_window)
+            w0 = encoder[0].weight.astype(np.float64)
+            first = Dense(
+                (w0 / std).astype(np.float32),
+                (encoder[0].bias.astype(np.float64) - w0 @ (mean / std)).astype(np.float32),
+            )
+            encoder = (first, *encoder[1:])
+            nodes.append(helper.make_node("Reshape", [imu_name, flat], ["imu_flat"]))
+        else:
+            im = const("imu_mean", weights.imu_mean)
+            isd = const("imu_std", weights.imu_std)
+            nodes.append(helper.make_node("Sub", [imu_name, im], ["imu_centred"]))
+            nodes.append(helper.make_node("Div", ["imu_centred", isd], ["imu_norm"]))
+            nodes.append(helper.make_node("Reshape", ["imu_norm", flat], ["imu_flat"]))
+        embedding = mlp("encoder", encoder, "imu_flat")
         nodes.append(helper.make_node("Concat", [embedding, "desired_norm"], ["z"], axis=1))
         head_in = "z"
     inputs.append(helper.make_tensor_value_info(desired_name, TensorProto.FLOAT, [batch, 2]))

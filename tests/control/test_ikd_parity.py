@@ -42,6 +42,17 @@ def test_onnxruntime_matches_the_numpy_reference(kind: str, residual: bool, tmp_
         assert np.ptp(want[:, 0] - forward(w, desired, np.roll(imu, 1, axis=0))[:, 0]) > 1e-3
 
 
+def test_folding_the_imu_normalisation_into_the_encoder_keeps_parity(tmp_path: Path) -> None:
+    rng = np.random.default_rng(12)
+    w = IkdWeights.random("learned", rng, residual=True)
+    path = write_model(tmp_path / "m.onnx", w, fold_imu_normalisation=True)
+    model = OnnxIkdModel(path, "learned")
+    imu, desired = random_inputs(w, rng, 100)
+    want = forward(w, desired, imu)
+    got = np.array([model.infer(float(d[0]), float(d[1]), imu[i]) for i, d in enumerate(desired)])
+    assert np.abs(got - want).max() <= TOLERANCE
+
+
 def test_a_dynamic_batch_model_loads_and_agrees(tmp_path: Path) -> None:
     rng = np.random.default_rng(8)
     w = IkdWeights.random("learned", rng)
