@@ -31,6 +31,8 @@ from typing import Any, Final, Literal
 import numpy as np
 import numpy.typing as npt
 
+from automata.config import SupervisorConfig
+from automata.control.imu_window import DEFAULT_MAX_GAP_PERIODS
 from automata.control.model_interface import IMU_CHANNELS, IMU_RATE_HZ, IMU_WINDOW
 from automata.learn.errors import DataError
 from automata.messages import Command, ImuSample, Odometry
@@ -50,11 +52,11 @@ RULES: Final[dict[str, str]] = {
     "command_gap": "no next command within max_command_gap_s: the interval of the last "
     "command of a recording, or of one before a pause, is unknown",
     "imu_gap": "the IMU does not cover the command's latency-shifted interval without a gap "
-    "longer than max_imu_gap_s",
+    "longer than max_imu_gap_s (on the sensor clock when every sample has it)",
     "odom_gap": "odometry does not cover the command's latency-shifted interval without a gap "
     "longer than max_odom_gap_s",
-    "imu_window": "fewer than imu_window contiguous IMU samples end at the command time, or the "
-    "newest is older than max_imu_gap_s",
+    "imu_window": "fewer than imu_window IMU samples without a gap > max_imu_gap_s end at the "
+    "command time, or the newest is older than max_imu_age_s: a window the policy would refuse",
     "non_finite": "a NaN or infinity in the command, the IMU window or the interval's IMU or "
     "odometry samples",
     "low_speed": "|v_r| < min_speed: curvature omega/v is ill-defined near standstill",
@@ -76,8 +78,10 @@ class DatasetConfig:
     max_curvature: float = 4.0
     # Commands come at 40 Hz (25 ms); a longer gap is a pause in the recording.
     max_command_gap_s: float = 0.2
-    # The IMU streams at 200 Hz (5 ms): 25 ms is four lost samples in a row.
-    max_imu_gap_s: float = 0.025
+    # The same limits as the IKD policy's window readiness and the supervisor's IMU age: the
+    # model trains only on windows the car would feed it.
+    max_imu_gap_s: float = DEFAULT_MAX_GAP_PERIODS / IMU_RATE_HZ
+    max_imu_age_s: float = SupervisorConfig().imu_max_age
     # The VESC is polled at 50 Hz (20 ms): 100 ms is four lost replies in a row.
     max_odom_gap_s: float = 0.1
     imu_window: int = IMU_WINDOW
@@ -192,10 +196,11 @@ class _Signal:
     bad_cs: I64  # bad_cs[i] = number of non-finite samples among the first i samples
 
     @staticmethod
-    def of(t: Arr, x: Arr, max_gap: float) -> _Signal:
+    def of(t: Arr, x: Arr, max_gap: float, gap_t: Arr | None = None) -> _Signal:
+        """``gap_t``: the clock gaps are measured on, if not ``t`` (same samples)."""
         finite = np.isfinite(x) if x.ndim == 1 else np.isfinite(x).all(axis=1)
         x = np.where(np.isfinite(x), x, 0.0)
-        gaps = np.diff(t) > max_gap
+        gaps = np.diff(t if gap_t is None else gap_t) > max_gap
         return _Signal(
             t=t,
             x=x,
@@ -243,6 +248,7 @@ class _Signal:
 @dataclass
 class _SessionArrays:
     imu_t: I64
+    imu_sensor_t: I64  # the sensor's clock, -1 where a sample has none
     imu: Arr  # [n, 6]
     odom_t: I64
     odom_v: Arr
@@ -252,6 +258,7 @@ class _SessionArrays:
 
 def _load_session(files: Sequence[RecordingInfo]) -> _SessionArrays:
     imu_t: list[int] = []
+    imu_sensor_t: list[int] = []
     imu: list[tuple[float, ...]] = []
     odom_t: list[int] = []
     odom_v: list[float] = []
@@ -262,6 +269,7 @@ def _load_session(files: Sequence[RecordingInfo]) -> _SessionArrays:
         m = rec.message
         if isinstance(m, ImuSample):
             imu_t.append(rec.log_time_ns)
+            imu_sensor_t.append(-1 if m.t_sensor_ns is None else m.t_sensor_ns)
             imu.append((*m.accel, *m.gyro))
         elif isinstance(m, Odometry):
             odom_t.append(rec.log_time_ns)
@@ -280,6 +288,7 @@ def _load_session(files: Sequence[RecordingInfo]) -> _SessionArrays:
             )
     return _SessionArrays(
         imu_t=np.asarray(imu_t, dtype=np.int64),
+        imu_sensor_t=np.asarray(imu_sensor_t, dtype=np.int64),
         imu=np.asarray(imu, dtype=np.float64).reshape(-1, 6),
         odom_t=np.asarray(odom_t, dtype=np.int64),
         odom_v=np.asarray(odom_v, dtype=np.float64),
@@ -298,17 +307,25 @@ class _SessionSamples:
     candidates: int
 
 
+def _strictly_increasing(t: I64) -> I64:
+    """Equal stamps (packets read in one go) spread 1 ns apart: interpolation needs order,
+    and every sample stays in the window. The reader yields records in log-time order."""
+    i = np.arange(t.shape[0], dtype=np.int64)
+    out: I64 = np.maximum.accumulate(t - i) + i
+    return out
+
+
 def samples_from_arrays(s: _SessionArrays, cfg: DatasetConfig) -> _SessionSamples:
     """Apply the sample construction and the drop rules to one session's signals."""
-    # Duplicate times keep their first sample: interpolation needs strictly increasing times.
-    imu_t, first = np.unique(s.imu_t, return_index=True)
-    raw_imu = s.imu[first]
-    odom_t, first = np.unique(s.odom_t, return_index=True)
-    odom_v = s.odom_v[first]
+    imu_t, raw_imu, sensor_t = _strictly_increasing(s.imu_t), s.imu, s.imu_sensor_t
+    odom_t, odom_v = _strictly_increasing(s.odom_t), s.odom_v
     t0 = min(int(imu_t[0]), int(odom_t[0]), int(s.cmd_t.min()))
     sec = 1e-9
-    imu_sig = _Signal.of((imu_t - t0) * sec, raw_imu, cfg.max_imu_gap_s)
-    yaw = _Signal.of((imu_t - t0) * sec, -raw_imu[:, 5], cfg.max_imu_gap_s)  # z down: yaw = -gz
+    # Host receive times bunch when the driver reads several packets at once; the sensor's
+    # clock does not, so gaps are measured on it when every sample carries it (as the policy).
+    gap_t = sensor_t * sec if bool(np.all(sensor_t >= 0)) else None
+    imu_sig = _Signal.of((imu_t - t0) * sec, raw_imu, cfg.max_imu_gap_s, gap_t)
+    yaw = _Signal.of((imu_t - t0) * sec, -raw_imu[:, 5], cfg.max_imu_gap_s, gap_t)  # z down
     odom = _Signal.of((odom_t - t0) * sec, odom_v, cfg.max_odom_gap_s)
     order = np.argsort(s.cmd_t, kind="stable")
     cmd_t, cmd = s.cmd_t[order], s.cmd[order]
@@ -338,7 +355,7 @@ def samples_from_arrays(s: _SessionArrays, cfg: DatasetConfig) -> _SessionSample
     s_c = np.clip(start, 0, n_imu - 1)
     e_c = np.clip(end - 1, 0, n_imu - 1)
     okw &= imu_sig.gap_cs[e_c] - imu_sig.gap_cs[s_c] == 0
-    okw &= tk - imu_sig.t[e_c] <= cfg.max_imu_gap_s
+    okw &= tk - imu_sig.t[e_c] <= cfg.max_imu_age_s
     rule("imu_window", okw)
 
     v_r = np.where(alive, odom.mean(a, b_safe), np.nan)

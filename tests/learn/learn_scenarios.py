@@ -36,6 +36,8 @@ class Scenario:
     odom_v: npt.NDArray[np.float64] = field(init=False)
     cmd_t: npt.NDArray[np.float64] = field(init=False)
     cmd: npt.NDArray[np.float64] = field(init=False)
+    # When set: the IMU's host stamps (else imu_t) and the sensor clock (imu_t) are recorded.
+    imu_host_t: npt.NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         self.imu_t = np.arange(round(self.duration / IMU_DT)) * IMU_DT
@@ -52,8 +54,16 @@ class Scenario:
 
     def write(self, directory: Path) -> list[Path]:
         records = [
-            (ns(t), "/imu", ImuSample(ns(t), None, tuple(a), tuple(g)))  # type: ignore[arg-type]
-            for t, a, g in zip(self.imu_t, self.accel, self.gyro, strict=True)
+            (ns(h), "/imu", ImuSample(ns(h), sensor, tuple(a), tuple(g)))  # type: ignore[arg-type]
+            for h, sensor, a, g in zip(
+                self.imu_t if self.imu_host_t is None else self.imu_host_t,
+                [None] * len(self.imu_t)
+                if self.imu_host_t is None
+                else [ns(t) for t in self.imu_t],
+                self.accel,
+                self.gyro,
+                strict=True,
+            )
         ]
         records += [
             (ns(t), "/odom", Odometry(ns(t), float(v), 0.0, 12.0, 0))

@@ -112,6 +112,22 @@ def test_each_drop_rule_counts_its_samples(write_scenario: Write) -> None:
     assert set(d) == set(RULES)
 
 
+def test_gaps_are_measured_on_the_sensor_clock(write_scenario: Write) -> None:
+    # The driver reads IMU packets in bursts of four: host stamps 20 ms apart, each burst on
+    # one stamp, while the sensor's clock ticks every 5 ms.
+    s = Scenario(duration=10.0, yaw_rate=1.0)
+    s.imu_host_t = (np.floor(s.imu_t / 0.02 + 1e-9) + 1) * 0.02
+    ds = build_dataset(write_scenario(s), split="none")
+    assert ds.drops["imu_gap"] == 0
+    assert ds.drops["imu_window"] == 20  # only the first half second, as without bursts
+    np.testing.assert_allclose(ds.desired[:, 1], 0.5, rtol=1e-6)
+    assert ds.imu.shape[1] == 100  # every sample of a burst is in the window
+    no_sensor = Scenario(duration=10.0, yaw_rate=1.0)
+    no_sensor.imu_t = s.imu_host_t  # the same stamps without a sensor clock: 20 ms gaps
+    with pytest.raises(DataError, match="imu_gap"):
+        build_dataset(write_scenario(no_sensor), split="none")
+
+
 def test_block_split_with_guard(write_scenario: Write) -> None:
     cfg = DatasetConfig(block_s=5.0, val_fraction=0.2, guard_s=1.0)
     ds = build_dataset(write_scenario(Scenario()), cfg)

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from automata.control import model_interface as mi
+from automata.control.ikd import ModelMismatch, OnnxIkdModel
 from automata.learn.dataset import Dataset
 from automata.learn.errors import ModelError, ParityError
 from automata.learn.evaluate import evaluate, load_model
@@ -118,11 +119,30 @@ def test_parity_failure_fails_the_export_and_writes_nothing(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_the_policy_contract_loads_it(
+@pytest.mark.parametrize("kind", ["learned", "ablation"])
+def test_the_cars_ikd_policy_loads_and_runs_it(
+    kind: mi.ModelKind,
+    exported: dict[str, tuple[torch.nn.Module, ExportReport]],
+    synthetic_dataset: Dataset,
+) -> None:
+    model, report = exported[kind]
+    ikd = OnnxIkdModel(report.path, kind)  # refuses any metadata or tensor mismatch
+    va = synthetic_dataset.val_index[:30]
+    imu, desired = synthetic_dataset.imu[va], synthetic_dataset.desired[va]
+    ref = predict(model, imu, desired)
+    for i in range(len(va)):
+        got = ikd.infer(float(desired[i, 0]), float(desired[i, 1]), imu[i])
+        np.testing.assert_allclose(got, ref[i], atol=PARITY_TOLERANCE)
+    if report.dynamic_path is not None:
+        OnnxIkdModel(report.dynamic_path, kind)
+    other: mi.ModelKind = "ablation" if kind == "learned" else "learned"
+    with pytest.raises(ModelMismatch):
+        OnnxIkdModel(report.path, other)
+
+
+def test_offline_evaluation_checks_the_same_contract(
     exported: dict[str, tuple[torch.nn.Module, ExportReport]], synthetic_dataset: Dataset
 ) -> None:
-    # automata/control/ikd.py (the car's policy) is written concurrently; until then this
-    # checks the file with onnxruntime against the same contract (model_interface).
     for kind in ("learned", "ablation"):
         model = load_model(exported[kind][1].path)
         assert model.kind == kind
