@@ -61,11 +61,10 @@ def _fault_reaction(c: Car, max_age: float, inject: Callable[[], object], what: 
 
 def test_arms_and_follows_the_route(driving: Car) -> None:
     c = driving
-    t0 = c.now_ns()
-    c.wait(lambda: c.world.distance >= 8.0, "8 m driven")
+    t0, d0 = c.now_ns(), c.world.distance
+    c.wait(lambda: c.world.distance >= d0 + 8.0, "8 m driven")
     assert c.proc.wait_for_line(r"run armed \|", EVENT_TIMEOUT_S)
-    states = [s for s in c.world.history if s.t_ns >= t0]
-    progress = progress_along(states)
+    progress = progress_along(c.states_since(t0))
     gained = progress[-1].distance - progress[0].distance
     assert gained >= 6.0, f"only {gained:.2f} m of progress along {ROUTE.name}"
     worst = max(abs(p.cross_track) for p in progress)

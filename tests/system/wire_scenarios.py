@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import sys
 from collections.abc import Awaitable, Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,9 +17,6 @@ from automata import config
 from automata.bench.kinematic_world import KinematicState, KinematicWorld
 from automata.bench.wire import RuntimeProcess, Wire, WireCommand, WireThread
 from automata.planning.route import Progress, Route, load_route
-
-# tests/control/onnx_models.py builds ONNX models of the real interface (a NaN model here).
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "control"))
 
 BENCH = config.load(config.shipped("bench"))
 assert BENCH.route.file is not None  # bench.yaml ships a route
@@ -84,6 +80,10 @@ class Car:
 
     def now_ns(self) -> int:
         return int(self.bench.call(self.wire.clock))
+
+    def states_since(self, t_ns: int) -> list[KinematicState]:
+        """The world's states from ``t_ns`` on (a snapshot: the wire's thread appends)."""
+        return [s for s in list(self.world.history) if s.t_ns >= t_ns]
 
     def act(self, fn: Callable[[], object]) -> int:
         """``fn()`` on the wire's loop (fault injection); the wire's clock just after it."""

@@ -1,0 +1,55 @@
+"""`automata collect` with the random driver: a recording the training box can read back."""
+
+from __future__ import annotations
+
+import signal
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from wire_scenarios import BENCH, READY_TIMEOUT_S, car
+
+from automata.bench.wire import READY_LINE
+from automata.messages import Command, ImuSample, Odometry
+from automata.record import schema
+from automata.record.reader import read_records
+
+pytestmark = pytest.mark.system
+
+
+def test_random_collect_writes_a_readable_recording(tmp_path: Path) -> None:
+    settings = {"collect.drive": "random", "collect.seed": "7"}
+    with car(tmp_path / "bench", "collect", overrides=settings) as c:
+        c.proc.wait_for_line(READY_LINE, READY_TIMEOUT_S)
+        c.proc.wait_for_line(r"collect: random driving, seed 7", 1.0)
+        d0 = c.world.distance
+        c.wait(lambda: c.world.distance >= d0 + 2.0, "2 m of random driving")
+        c.proc.send_signal(signal.SIGTERM)
+        assert c.proc.wait() == 0, c.proc.output
+        files = sorted(c.wire.recordings.glob("*.mcap"))
+    assert files, f"no recording in {c.wire.recordings}"
+    records = list(read_records(files))
+    counts = Counter(r.topic for r in records)
+    assert counts[schema.TOPIC_IMU] >= 200, counts  # 200 Hz for over a second
+    assert counts[schema.TOPIC_ODOM] >= 50, counts
+    assert counts[schema.TOPIC_COMMAND_FINAL] >= 40, counts
+    times = [r.log_time_ns for r in records]
+    assert times == sorted(times)
+    imu = [r.message for r in records if r.topic == schema.TOPIC_IMU]
+    assert all(isinstance(m, ImuSample) for m in imu)
+    odom = [r.message for r in records if r.topic == schema.TOPIC_ODOM]
+    assert all(isinstance(m, Odometry) for m in odom)
+    assert max(m.speed for m in odom if isinstance(m, Odometry)) > 0.3  # it drove
+    finals = [r.message for r in records if r.topic == schema.TOPIC_COMMAND_FINAL]
+    assert all(isinstance(m, Command) for m in finals)
+    moving = [m for m in finals if isinstance(m, Command) and m.speed > 0]
+    assert moving
+    col = BENCH.collect
+    assert all(0.0 <= m.speed <= col.speed_max for m in moving)
+    assert all(abs(m.curvature) <= col.curvature_max + 1e-9 for m in moving)
+    # The random driver holds a pair for 0.5-2 s: several distinct curvatures in 2 m.
+    assert len({round(m.curvature, 6) for m in moving}) >= 2
+    # SIGTERM braked: the last final command is a stop.
+    last = finals[-1]
+    assert isinstance(last, Command)
+    assert last.speed == 0.0
