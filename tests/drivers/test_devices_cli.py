@@ -1,0 +1,73 @@
+"""`automata devices` against the mocked car's fakes: every device reported, a missing one named.
+
+The fakes run on the wire harness's own thread and loop; the command runs here as the CLI
+would (``automata.cli.main``), with its own ``asyncio.run``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from automata import cli
+from automata.bench.kinematic_world import KinematicWorld
+from automata.bench.wire import Wire, WireThread
+
+# Long enough for the IMU's configuration handshake and a few scans; the default (3 s) also
+# leaves room for reconnect backoff, which these healthy fakes do not need.
+PROBE_SECONDS = "1.5"
+DEVICES = ("imu", "vesc", "lidar", "localization", "joystick")
+
+
+@pytest.fixture
+def bench(tmp_path: Path) -> Iterator[WireThread]:
+    with WireThread(lambda: Wire(KinematicWorld(), tmp_path, joystick=True)) as b:
+        yield b
+
+
+def _devices(bench: WireThread, *extra: str) -> list[str]:
+    argv = ["devices", "--config", "bench", "--seconds", PROBE_SECONDS]
+    for key, value in bench.wire.overrides().items():
+        argv += ["--set", f"{key}={value}"]
+    return argv + list(extra)
+
+
+def test_every_device_answers(bench: WireThread, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main([*_devices(bench), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["failed"] == []
+    for name in DEVICES:
+        assert report[name]["ok"], (name, report[name])
+        assert report[name]["messages"] > 0, name
+    assert report["imu"]["required"]
+    assert not report["joystick"]["required"]  # bench.yaml: the bench has no gamepad
+    assert report["imu"]["model"] == bench.wire.imu.model
+    assert report["vesc"]["firmware"] == "6.02"
+    assert report["vesc"]["v_in"] == pytest.approx(12.0)
+    assert report["lidar"]["model"] == "UST-10LX"
+    assert report["imu"]["rate_hz"] > 100  # 200 Hz configured, judged over the last second
+
+
+def test_the_table_has_a_line_per_device(
+    bench: WireThread, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(_devices(bench)) == 0
+    lines = capsys.readouterr().out.splitlines()
+    for name in DEVICES:
+        (line,) = [x for x in lines if x.split()[0] == name]
+        assert " ok " in line, line
+
+
+def test_a_missing_device_fails_naming_it(
+    bench: WireThread, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    gone = tmp_path / "no-vesc-here"
+    assert cli.main(_devices(bench, "--set", f"vesc.port={gone}")) == 1
+    out = capsys.readouterr()
+    assert "FAILED: vesc" in out.err
+    (line,) = [x for x in out.out.splitlines() if x.startswith("vesc")]
+    assert "FAILED" in line
+    assert str(gone) in line  # the last error says where it looked
