@@ -98,6 +98,8 @@ class RecordingWriter:
         flush_interval: float = FLUSH_INTERVAL_S,
         fsync_interval: float = FSYNC_INTERVAL_S,
     ) -> None:
+        if not hasattr(McapWriter, "flush"):  # closes the open chunk: mcap >= 1.6
+            raise RecordWriteError("the recorder needs mcap >= 1.6 (Writer.flush)")
         if rotate_bytes <= 0 or rotate_seconds <= 0 or queue_size <= 0 or flush_interval <= 0:
             raise ValueError(
                 "rotate_bytes, rotate_seconds, queue_size, flush_interval: must be > 0"
