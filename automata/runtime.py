@@ -262,12 +262,10 @@ class Runtime:
         self.counters.last_step_ns = now_ns
         self.counters.last_result = result
         if self.recorder is not None:
-            self._record_step(result, now_ns)
+            self._record_step(self.recorder, result, now_ns)
         return result
 
-    def _record_step(self, result: StepResult, now_ns: int) -> None:
-        rec = self.recorder
-        assert rec is not None
+    def _record_step(self, rec: RecordingWriter, result: StepResult, now_ns: int) -> None:
         if result.decision is not None:
             rec.put(schema.TOPIC_COMMAND_BASELINE, now_ns, result.decision.command)
         rec.put(schema.TOPIC_COMMAND_FINAL, now_ns, result.final.command)
@@ -317,6 +315,7 @@ class Runtime:
             else (" (" + ",".join(r.value for r in last.final.reasons) + ")")
         )
         p50, p99 = self.step_latency.percentiles()
+        _, jitter_p99 = self.jitter.percentiles()
         devices = " | ".join(d.health.snapshot(now_ns).line() for _, d in self.devices.items())
         extra = ""
         if isinstance(self.step_fn, Controller):
@@ -327,8 +326,28 @@ class Runtime:
             )
         return (
             f"{self.mode} {state}{reasons} | {devices} | step p50 {p50:.2f}ms p99 {p99:.2f}ms "
-            f"overruns {self.counters.overruns}{extra}"
+            f"jitter p99 {jitter_p99:.2f}ms overruns {self.counters.overruns}{extra}"
         )
+
+    def stats(self) -> dict[str, float | int | None]:
+        """The control loop's figures over the last ``status.latency_window`` steps (ms).
+
+        Step: the compute time of one step; jitter: how late a step started after its tick.
+        """
+        step_p50, step_p99 = self.step_latency.percentiles()
+        jitter_p50, jitter_p99 = self.jitter.percentiles()
+        figures = {
+            "step_p50_ms": step_p50,
+            "step_p99_ms": step_p99,
+            "jitter_p50_ms": jitter_p50,
+            "jitter_p99_ms": jitter_p99,
+        }
+        return {
+            "steps": self.counters.steps,
+            "overruns": self.counters.overruns,
+            "window": self.cfg.status.latency_window,
+            **{k: (v if math.isfinite(v) else None) for k, v in figures.items()},
+        }
 
     async def _status_loop(self) -> None:
         interval = self.cfg.status.interval

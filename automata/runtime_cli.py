@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
 import sys
+from pathlib import Path
 
 from automata import config as config_mod
 from automata.control.ikd import IkdError
@@ -24,6 +26,12 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
     config_mod.add_override_argument(parser)
     if name == "collect":
         parser.add_argument("--seed", type=int, help="seed of the random driver")
+    parser.add_argument(
+        "--stats-json",
+        type=Path,
+        metavar="FILE",
+        help="on exit, write the control loop's step and jitter figures to FILE as JSON",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,4 +45,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"automata {args.command}: {e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     install_event_loop_policy()
-    return asyncio.run(runtime.run())
+    status = asyncio.run(runtime.run())
+    if args.stats_json is not None:
+        args.stats_json.write_text(json.dumps(runtime.stats(), indent=2) + "\n", encoding="utf-8")
+    return status

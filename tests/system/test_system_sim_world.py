@@ -1,0 +1,70 @@
+"""The terrain simulator behind the wire (SimWorld): the adapter alone, then under the process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from wire_scenarios import BENCH, EVENT_TIMEOUT_S, READY_TIMEOUT_S
+
+from automata.bench.devices.fake_vesc import RELEASED, MotorCommand
+from automata.bench.sim_world import SimWorld
+from automata.bench.simulator import Simulator
+from automata.bench.terrain import backyard
+from automata.bench.track import TRACKS_DIR, load_track
+from automata.bench.wire import READY_LINE, RuntimeProcess, Wire, WireThread
+from automata.drivers.ackermann import Ackermann
+
+pytestmark = pytest.mark.system
+
+TRACK = TRACKS_DIR / "backyard_8turn.yaml"
+
+
+def _world() -> SimWorld:
+    return SimWorld(Simulator(load_track(TRACK), backyard(0), seed=0), BENCH.car)
+
+
+def test_the_adapter_steps_the_simulator_in_host_time() -> None:
+    world = _world()
+    sim = world.simulator
+    ack = Ackermann(BENCH.car)
+    drive = MotorCommand("rpm", ack.to_erpm(1.5))
+    straight = ack.to_servo(0.0)
+    t0 = 7_000_000_000  # any host clock: the first call pins it to the simulator's
+    start = sim.now_ns
+    world.advance(t0, drive, straight)
+    for k in range(1, 121):  # 1.2 s in 10 ms calls, as the fakes would (T1 is 2 m ahead)
+        world.advance(t0 + k * 10_000_000, drive, straight)
+    assert sim.now_ns - start == 1_200_000_000
+    assert not world.failures
+    assert sim.distance > 1.0  # it drove ahead along the path
+    accel, gyro = world.imu()
+    assert -15.0 < accel[2] < -5.0  # gravity on z (body z down), and the terrain's shaking
+    assert gyro != (0.0, 0.0, 0.0)  # the simulator's sample, not the adapter's default
+    assert world.motor().erpm > 3000
+    ranges = np.asarray(world.ranges_mm())
+    assert ranges.shape == (1081,)
+    assert np.nanmin(ranges) > 20  # walls on either side, none touching the sensor
+    x, y, _ = world.pose()
+    assert abs(x - sim.state.x) < 0.2
+    assert abs(y - sim.state.y) < 0.2
+    # A release asks for 0: the car slows down by its own dynamics.
+    for k in range(121, 321):
+        world.advance(t0 + k * 10_000_000, RELEASED, straight)
+    assert sim.state.speed < 0.1
+
+
+def test_the_real_process_drives_the_simulated_car(tmp_path: Path) -> None:
+    world = _world()
+    sim = world.simulator
+    bench = WireThread(lambda: Wire(world, tmp_path, car=BENCH.car))
+    with bench, RuntimeProcess("run", bench.wire.overrides()) as proc:
+        proc.wait_for_line(READY_LINE, READY_TIMEOUT_S)
+        d0 = world.driven
+        ok = bench.wire.wait_until(lambda: world.driven >= d0 + 3.0, EVENT_TIMEOUT_S)
+        assert ok, f"the simulated car rolled {world.driven - d0:.2f} m\n{proc.output}"
+        assert proc.terminate() == 0
+    # The baseline on this terrain may fail a turn (the paper's point): the simulator puts
+    # the car back, and the process drives on.
+    assert sim.distance > 2.0
