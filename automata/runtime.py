@@ -97,6 +97,11 @@ class Runtime:
         self.devices = CarDevices.from_config(cfg, clock=clock)
         self.step_fn: Controller | CollectStep
         if mode == "run":
+            if cfg.route.file is None:
+                problem = config_mod.Problem(
+                    "route.file", "required by `automata run` (the route to follow)"
+                )
+                raise config_mod.ConfigError([problem], cfg.source)
             self.step_fn = Controller.from_config(cfg)
             self.devices.imu.topic.add_listener(self.step_fn.window.push)
         else:
@@ -117,6 +122,10 @@ class Runtime:
         self._unstalled = asyncio.Event()
         self._unstalled.set()
         self._ready_sent = False
+        # READY=1 as soon as the last required device delivers, not at the next status line.
+        for name, driver in self.devices.items():
+            if name in self.devices.required:
+                driver.topic.add_listener(self._check_ready)
 
     # --- wiring ---------------------------------------------------------------------------
 
@@ -190,7 +199,13 @@ class Runtime:
             for t in drivers:
                 t.cancel()
             await asyncio.gather(
-                control, status, watchdog, shutdown, vesc_task, *drivers, return_exceptions=True
+                control,
+                status,
+                watchdog,
+                shutdown,
+                vesc_task,
+                *drivers,
+                return_exceptions=True,
             )
             if self.recorder is not None:
                 await asyncio.to_thread(self.recorder.close)
@@ -354,13 +369,17 @@ class Runtime:
         while True:
             await asyncio.sleep(interval)
             now = self.clock()
-            if not self._ready_sent and self.devices_ready(now):
-                self._ready_sent = True
-                self.notifier.ready("all required devices streaming")
-                log.info("ready: all required devices streaming")
             line = self.status_line(now)
             log.info("%s", line)
             self.notifier.status(line)
+
+    def _check_ready(self, sample: object) -> None:
+        """A listener on each required device: READY=1 with the sample that completes the set."""
+        if self._ready_sent or not self.devices_ready(self.clock()):
+            return
+        self._ready_sent = True
+        self.notifier.ready("all required devices streaming")
+        log.info("ready: all required devices streaming")
 
     async def _watchdog_loop(self) -> None:
         interval = self.notifier.watchdog_interval

@@ -72,6 +72,7 @@ def test_a_nan_model_never_reaches_the_wire_and_sigterm_brakes(tmp_path: Path) -
     [
         ("controller.rate_hz=0", "controller.rate_hz"),
         ("supervisor.imu_max_agee=0.1", "supervisor.imu_max_agee"),
+        ("route.file=null", "route.file"),  # `run` has nothing to follow
     ],
 )
 def test_a_bad_config_exits_non_zero_naming_the_key(setting: str, key: str) -> None:
