@@ -1,0 +1,287 @@
+"""`automata bench ...`: the mocked car's commands (fast mode).
+
+    automata bench experiment [--out DIR] [--json] [--laps N] [--quick] [--models DIR]
+    automata bench models --out DIR [--seed S]       collect + train only: the shipped models
+    automata bench collect --out FILE --minutes M --seed S
+    automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
+
+``automata.cli`` calls ``configure(parser, "bench")`` and then ``run(args)``. Each verb is one
+entry of ``VERBS``: a function adding its arguments and one running it. The wire-mode verb
+(``wire-lap``) goes there too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from automata.config import ConfigError
+
+DEFAULT_OUT = Path("bench-experiment")  # relative to where the command is typed
+
+
+@dataclass(frozen=True, slots=True)
+class Verb:
+    help: str
+    configure: Callable[[argparse.ArgumentParser], None]
+    run: Callable[[argparse.Namespace], int]
+
+
+def configure(parser: argparse.ArgumentParser, name: str) -> None:
+    """Add the bench verbs as sub-commands of ``automata bench``."""
+    if name != "bench":
+        raise ValueError(f"automata.bench.cli has no command {name!r}")
+    sub = parser.add_subparsers(dest="bench_verb", required=True, metavar="VERB")
+    for verb, spec in VERBS.items():
+        p = sub.add_parser(verb, help=spec.help, description=spec.help)
+        spec.configure(p)
+        p.set_defaults(_bench_run=spec.run)
+
+
+def run(args: argparse.Namespace) -> int:
+    status: int = args._bench_run(args)
+    return status
+
+
+def _fail(verb: str, message: str, status: int = 1) -> int:
+    print(f"automata bench {verb}: error: {message}", file=sys.stderr)
+    return status
+
+
+# --- experiment ----------------------------------------------------------------------------
+
+
+def _configure_experiment(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--out", type=Path, default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})"
+    )
+    p.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    p.add_argument("--laps", type=int, default=None, help="laps per setting (default 10)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke run: 2 minutes of data, 2 epochs, 1 lap at a few speeds",
+    )
+    p.add_argument("--seed", type=int, default=0, help="the seed of everything (default 0)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default 2; quick 1)")
+    p.add_argument(
+        "--models",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="drive these models (DIR/backyard_{learned,ablation}.onnx): no collection, no "
+        "training",
+    )
+    p.add_argument(
+        "--as-shipped",
+        action="store_true",
+        help="drive Controller.step without the fast-mode speed-state workaround",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _run_experiment(args: argparse.Namespace) -> int:
+    from automata.bench.experiment import ExperimentConfig, Models, run_experiment, to_json_all
+    from automata.bench.report import format_text
+
+    cfg = ExperimentConfig.quick(args.seed) if args.quick else ExperimentConfig(seed=args.seed)
+    try:
+        if args.laps is not None:
+            cfg = replace(cfg, laps=args.laps)
+        if args.workers is not None:
+            cfg = replace(cfg, workers=args.workers)
+        if args.as_shipped:
+            cfg = replace(cfg, speed_state="final")
+    except ValueError as e:
+        return _fail("experiment", str(e), 2)
+    models = Models.in_dir(args.models) if args.models is not None else None
+    say = (lambda m: print(m, file=sys.stderr)) if args.json else print
+    try:
+        result = run_experiment(
+            cfg, args.out, models=models, progress=not args.no_progress, log=say
+        )
+    except (FileNotFoundError, ConfigError) as e:
+        return _fail("experiment", str(e))
+    if args.json:
+        print(json.dumps(to_json_all(result)))
+        return 0
+    for s in result.summaries.values():
+        print(format_text(s))
+        print()
+    phases = ", ".join(f"{k} {v:.1f} s" for k, v in result.phases.items())
+    print(f"{len(result.laps)} laps, {result.laps_per_second:.2f} laps/s; {phases}")
+    print(f"wrote {args.out}/: results.json, results.yaml, report.md, report.txt, plots/")
+    return 0
+
+
+# --- models --------------------------------------------------------------------------------
+
+
+def _configure_models(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="e.g. models")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--keep-data",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="keep the recordings here (default: a temporary directory, removed)",
+    )
+    p.add_argument("--no-progress", action="store_true")
+
+
+def _run_models(args: argparse.Namespace) -> int:
+    from automata.bench.experiment import ExperimentConfig, collect, train_models
+
+    cfg = ExperimentConfig(seed=args.seed)
+    with tempfile.TemporaryDirectory(prefix="automata-collect-") as tmp:
+        data = args.keep_data or Path(tmp)
+        rec = collect(cfg, data, progress=not args.no_progress)
+        report = train_models(
+            [f for r in rec for f in r.files],
+            args.out,
+            seed=cfg.seed,
+            epochs=cfg.epochs,
+            patience=cfg.patience,
+            progress=not args.no_progress,
+        )
+    print(f"{report.samples} samples, data {report.data_hash}")
+    for kind, rmse in report.validation_rmse.items():
+        print(f"  {kind:<17} validation RMSE {json.dumps(rmse)}")
+    print(f"wrote {report.models.learned} and {report.models.ablation} (+ .card.md/.card.json)")
+    return 0
+
+
+# --- collect -------------------------------------------------------------------------------
+
+
+def _configure_collect(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, metavar="FILE", help="the .mcap to write")
+    p.add_argument("--minutes", type=float, required=True, help="simulated minutes")
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--terrain-seed", type=int, default=0)
+
+
+def _run_collect(args: argparse.Namespace) -> int:
+    from automata.bench.fast import run_collection
+
+    out: Path = args.out
+    if out.suffix != ".mcap":
+        return _fail("collect", f"{out}: --out must name an .mcap file", 2)
+    if not args.minutes > 0:
+        return _fail("collect", "--minutes must be > 0", 2)
+    if out.exists():
+        return _fail("collect", f"{out}: exists; not overwritten")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix=".collect-", dir=out.parent) as tmp:
+        result = run_collection(
+            Path(tmp), minutes=args.minutes, seed=args.seed, terrain_seed=args.terrain_seed
+        )
+        if len(result.files) != 1:
+            return _fail("collect", f"the recording rotated into {len(result.files)} files")
+        shutil.move(result.files[0], out)
+    wall = time.perf_counter() - t0
+    print(
+        f"wrote {out}: {result.sim_seconds / 60:.1f} simulated minutes, {result.commands} "
+        f"commands, {result.imu_samples} IMU samples, {result.dropped} dropped, in {wall:.1f} s"
+    )
+    return 0 if result.dropped == 0 else 1
+
+
+# --- lap -----------------------------------------------------------------------------------
+
+
+def _configure_lap(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", choices=("baseline", "ablation", "learned"), default="baseline")
+    p.add_argument("--speed", type=float, required=True, help="target speed, m/s")
+    p.add_argument("--model", type=Path, default=None, help="the ONNX model (ablation, learned)")
+    p.add_argument("--track", choices=("backyard", "indoor"), default="backyard")
+    p.add_argument("--seed", type=int, default=0, help="the experiment's seed")
+    p.add_argument("--trial", type=int, default=0, help="which lap of the setting")
+    p.add_argument("--json", action="store_true")
+
+
+def _run_lap(args: argparse.Namespace) -> int:
+    from automata.bench.experiment import CARROT_DISTANCE, lap_seed
+    from automata.bench.fast import LapSpec, run_lap
+    from automata.control.ikd import IkdError
+
+    if args.mode != "baseline" and args.model is None:
+        return _fail("lap", f"--model is required with --mode {args.mode}", 2)
+    spec = LapSpec(
+        track=args.track,
+        mode=args.mode,
+        speed=args.speed,
+        trial=args.trial,
+        seed=lap_seed(args.seed, args.track, args.speed, args.trial),
+        terrain_seed=args.seed,
+        model=args.model,
+        carrot_distance=CARROT_DISTANCE,
+    )
+    t0 = time.perf_counter()
+    try:
+        r = run_lap(spec)
+    except (IkdError, ConfigError) as e:
+        return _fail("lap", str(e))
+    wall = time.perf_counter() - t0
+    failures = [{"turn": f.turn, "kind": f.kind, "t": round(f.t, 3)} for f in r.failures]
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "track": r.track,
+                    "mode": r.mode,
+                    "speed": r.speed,
+                    "seed": r.seed,
+                    "completed": r.completed,
+                    "failures": failures,
+                    "failed_turns": sorted(r.failed_turns),
+                    "cross_track_mean_m": r.cross_track_mean,
+                    "model_share": r.model_share,
+                    "sim_seconds": r.sim_seconds,
+                    "wall_seconds": wall,
+                }
+            )
+        )
+        return 0
+    what = ", ".join(f"{f['turn']} ({f['kind']} at {f['t']:.1f} s)" for f in failures) or "none"
+    print(
+        f"{r.track} {r.mode} at {r.speed:g} m/s: "
+        f"{'lap completed' if r.completed else 'lap NOT completed'} in {r.sim_seconds:.1f} s "
+        f"simulated, {wall:.2f} s wall ({r.sim_seconds / wall:.0f}x real time)"
+    )
+    print(f"  failed turns: {what}")
+    print(
+        f"  mean cross-track error {r.cross_track_mean:.3f} m (max {r.cross_track_max:.2f}); "
+        f"model command on {100 * r.model_share:.0f}% of steps"
+    )
+    return 0
+
+
+VERBS: dict[str, Verb] = {
+    "experiment": Verb(
+        "the paper's experiment: collect, train, drive 300 + 100 laps, report",
+        _configure_experiment,
+        _run_experiment,
+    ),
+    "models": Verb(
+        "collect 30 simulated minutes and train the backyard models (seeded)",
+        _configure_models,
+        _run_models,
+    ),
+    "collect": Verb(
+        "the random-driver data collection on the backyard terrain, as one MCAP file",
+        _configure_collect,
+        _run_collect,
+    ),
+    "lap": Verb("one fast-mode lap with a controller", _configure_lap, _run_lap),
+    # "wire-lap": the wire mode (the real `automata run` on the fake devices) goes here.
+}

@@ -1,0 +1,501 @@
+"""The paper's experiment on the mocked car, in fast mode: collect, train, drive, report.
+
+1. Collection: the random driver (v in [0, 3] m/s, c in [-1.35, 1.35] 1/m) for
+   ``collect_minutes`` simulated minutes over the backyard terrain, split into
+   ``collect_sessions`` recordings driven in parallel (``fast.run_collection``).
+2. Training: the learned and the ablation models with ``automata.learn`` from those recordings,
+   exported as ``backyard_learned.onnx`` and ``backyard_ablation.onnx`` with their cards.
+3. Driving: the backyard track with baseline, ablation and learned at 1.6 to 2.5 m/s and the
+   indoor track (unseen wood) with baseline and learned at 2.4 to 2.8 m/s, ``laps`` laps per
+   setting, every lap seeded (``lap_seed``); the laps are spread over ``workers`` processes.
+   Lap k of a setting has the same seed and terrain for every controller, so the controllers
+   are compared on the same ground and the same noise.
+4. Report: the failed-turn tables next to the paper's, success rates, cross-track error
+   (``report``) and the figures (``plots``), written under the output directory.
+
+The planner's carrot distance and the corridor width are the experiment's difficulty knobs;
+how they were chosen is in ``CARROT_DISTANCE``'s comment and ``automata.bench.track``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import multiprocessing
+import queue
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from automata.bench import fast
+from automata.bench.fast import CollectionResult, LapResult, LapSpec, SpeedState
+from automata.bench.report import (
+    TrackSummary,
+    format_markdown,
+    format_text,
+    paper_layout,
+    speed_key,
+    summarise,
+    to_json,
+)
+from automata.bench.track import CORRIDOR_WIDTH
+from automata.control.ikd import Mode
+from automata.control.model_interface import ModelKind
+
+# The planner's carrot, m ahead on the path. The config's default (1.0 m) makes the sampled-arc
+# baseline turn in too late for the backyard's double corners even on ideal ground (no
+# understeer, no slip, no drag): it failed T2, T4 and T6 in every lap from 2.0 m/s. With 1.3 m
+# the same ideal-ground laps were clean up to 2.0 m/s and failed only T4 (3 of 3 laps) at
+# 2.3 m/s and T2-T4 at 2.5 m/s, so on the real terrain the failures come from the terrain, not
+# from the planner's geometry, which no inverse kinodynamic model could fix.
+CARROT_DISTANCE: Final = 1.3
+LEARNED_FILE: Final = "backyard_learned.onnx"
+ABLATION_FILE: Final = "backyard_ablation.onnx"
+_TRACK_IDS: Final = {"backyard": 1, "indoor": 2}
+_COLLECT_SEED_TAG: Final = 99  # keeps the collection's seeds apart from the laps'
+_PROGRESS_EVERY_S: Final = 10.0  # simulated seconds between a collection's progress reports
+_POLL_S: Final = 0.2  # how often the parent looks at the workers' progress queue
+
+
+def speed_range(lo: float, hi: float, step: float = 0.1) -> tuple[float, ...]:
+    """lo, lo + step, ..., hi, rounded to the 0.01 m/s."""
+    n = round((hi - lo) / step)
+    return tuple(speed_key(lo + i * step) for i in range(n + 1))
+
+
+@dataclass(frozen=True, slots=True)
+class ExperimentConfig:
+    """Everything the experiment's numbers depend on (besides the code and the bench config)."""
+
+    seed: int = 0
+    collect_minutes: float = 30.0
+    collect_sessions: int = 2  # recordings driven in parallel, each minutes / sessions long
+    epochs: int = 50
+    patience: int = 10
+    laps: int = 10
+    backyard_speeds: tuple[float, ...] = speed_range(1.6, 2.5)
+    backyard_modes: tuple[Mode, ...] = ("baseline", "ablation", "learned")
+    indoor_speeds: tuple[float, ...] = speed_range(2.4, 2.8)
+    indoor_modes: tuple[Mode, ...] = ("baseline", "learned")
+    corridor_width: float = CORRIDOR_WIDTH
+    carrot_distance: float = CARROT_DISTANCE
+    speed_state: SpeedState = "desired"
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        if self.laps < 1 or self.collect_sessions < 1 or self.workers < 1 or self.epochs < 1:
+            raise ValueError("laps, collect_sessions, workers, epochs: must be >= 1")
+        if not self.collect_minutes > 0.0:
+            raise ValueError(f"collect_minutes: must be > 0, got {self.collect_minutes}")
+
+    @staticmethod
+    def quick(seed: int = 0, workers: int = 1) -> ExperimentConfig:
+        """A smoke run of every step: 2 minutes of data, 2 epochs, 1 lap at a few speeds."""
+        return ExperimentConfig(
+            seed=seed,
+            collect_minutes=2.0,
+            collect_sessions=1,
+            epochs=2,
+            patience=2,
+            laps=1,
+            backyard_speeds=(1.6, 2.5),
+            indoor_speeds=(2.8,),
+            workers=workers,
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Models:
+    """The two trained backyard models."""
+
+    learned: Path
+    ablation: Path
+
+    @staticmethod
+    def in_dir(directory: Path) -> Models:
+        return Models(directory / LEARNED_FILE, directory / ABLATION_FILE)
+
+    def for_mode(self, mode: str) -> Path | None:
+        return {"learned": self.learned, "ablation": self.ablation}.get(mode)
+
+
+@dataclass(frozen=True, slots=True)
+class TrainingReport:
+    """What the training step produced, for the JSON and the README."""
+
+    models: Models
+    data_hash: str
+    samples: int
+    validation_rmse: dict[str, dict[str, float]]
+    epochs_run: dict[str, int]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExperimentResult:
+    config: ExperimentConfig
+    out: Path
+    models: Models
+    training: TrainingReport | None  # None: existing models were driven
+    laps: tuple[LapResult, ...]
+    summaries: dict[str, TrackSummary]
+    phases: dict[str, float]  # wall seconds per phase
+    files: tuple[Path, ...] = field(default=())
+
+    @property
+    def laps_per_second(self) -> float:
+        driving = self.phases.get("drive_backyard", 0.0) + self.phases.get("drive_indoor", 0.0)
+        return len(self.laps) / driving if driving > 0 else math.nan
+
+
+def lap_seed(seed: int, track: str, speed: float, trial: int) -> int:
+    """The noise seed of lap ``trial`` of a setting: the same for every controller."""
+    ss = np.random.SeedSequence([seed, _TRACK_IDS[track], round(speed * 100), trial])
+    return int(ss.generate_state(1)[0])
+
+
+def collection_seed(seed: int, session: int) -> int:
+    ss = np.random.SeedSequence([seed, _COLLECT_SEED_TAG, session])
+    return int(ss.generate_state(1)[0])
+
+
+def lap_specs(cfg: ExperimentConfig, models: Models) -> dict[str, list[LapSpec]]:
+    """Every lap of the experiment, per track, slowest settings first (they take longest)."""
+    out: dict[str, list[LapSpec]] = {}
+    for track, speeds, modes in (
+        ("backyard", cfg.backyard_speeds, cfg.backyard_modes),
+        ("indoor", cfg.indoor_speeds, cfg.indoor_modes),
+    ):
+        specs = []
+        for v in speeds:
+            for trial in range(cfg.laps):
+                for mode in modes:
+                    specs.append(
+                        LapSpec(
+                            track=track,  # type: ignore[arg-type]
+                            mode=mode,
+                            speed=v,
+                            trial=trial,
+                            seed=lap_seed(cfg.seed, track, v, trial),
+                            terrain_seed=cfg.seed,
+                            model=models.for_mode(mode),
+                            corridor_width=cfg.corridor_width,
+                            carrot_distance=cfg.carrot_distance,
+                            speed_state=cfg.speed_state,
+                        )
+                    )
+        out[track] = specs
+    return out
+
+
+# --- workers -------------------------------------------------------------------------------
+
+_worker_queue: Any = None  # the parent's progress queue, in a worker process
+
+
+def _init_worker(q: Any) -> None:
+    global _worker_queue
+    _worker_queue = q
+
+
+def _collect_session(job: tuple[Path, float, int, int, int]) -> CollectionResult:
+    out_dir, minutes, seed, terrain_seed, session = job
+    last = [0.0]
+
+    def report(t: float) -> None:
+        if _worker_queue is not None and t - last[0] >= _PROGRESS_EVERY_S:
+            _worker_queue.put(t - last[0])
+            last[0] = t
+
+    result = fast.run_collection(
+        out_dir,
+        minutes=minutes,
+        seed=seed,
+        terrain_seed=terrain_seed,
+        prefix=f"collect-s{session}",
+        progress=report,
+    )
+    if _worker_queue is not None:
+        _worker_queue.put(result.sim_seconds - last[0])
+    return result
+
+
+def _drive_lap(spec: LapSpec) -> LapResult:
+    return fast.run_lap(spec)
+
+
+def _pool(workers: int, q: Any) -> Any:
+    # spawn, not fork: the parent may hold onnxruntime and torch thread pools by now.
+    ctx = multiprocessing.get_context("spawn")
+    return ctx.Pool(processes=workers, initializer=_init_worker, initargs=(q,))
+
+
+# --- phases --------------------------------------------------------------------------------
+
+
+def collect(
+    cfg: ExperimentConfig, out_dir: Path, *, progress: bool = False
+) -> list[CollectionResult]:
+    """Step 1: the recordings, ``collect_sessions`` of them, in parallel when workers allow."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    minutes = cfg.collect_minutes / cfg.collect_sessions
+    jobs = [
+        (out_dir, minutes, collection_seed(cfg.seed, k), cfg.seed, k)
+        for k in range(cfg.collect_sessions)
+    ]
+    bar = tqdm(
+        total=round(cfg.collect_minutes * 60.0),
+        desc="collect",
+        unit="sim s",
+        disable=not progress,
+    )
+    try:
+        workers = min(cfg.workers, len(jobs))
+        if workers == 1:
+            results = []
+            for job in jobs:
+                _init_worker(None)
+                before = bar.n
+                results.append(_collect_session(job))
+                bar.update(round(results[-1].sim_seconds) - (bar.n - before))
+            return results
+        ctx = multiprocessing.get_context("spawn")
+        q = ctx.Queue()
+        with _pool(workers, q) as pool:
+            pending = pool.map_async(_collect_session, jobs)
+            while not pending.ready():
+                _drain(q, bar, _POLL_S)
+            results = pending.get()
+        _drain(q, bar, 0.0)
+        return list(results)
+    finally:
+        bar.close()
+
+
+def _drain(q: Any, bar: Any, timeout: float) -> None:
+    try:
+        bar.update(round(q.get(timeout=timeout)) if timeout > 0 else round(q.get_nowait()))
+        while True:
+            bar.update(round(q.get_nowait()))
+    except queue.Empty:
+        return
+
+
+def train_models(
+    files: Sequence[Path],
+    out_dir: Path,
+    *,
+    seed: int,
+    epochs: int,
+    patience: int,
+    progress: bool = False,
+) -> TrainingReport:
+    """Step 2: both models from the recordings, exported and verified, with their cards."""
+    # The training box's modules import torch: only here, not when the bench drives a lap.
+    from automata.learn import checkpoint
+    from automata.learn.dataset import build_dataset
+    from automata.learn.release import release
+    from automata.learn.train import TrainConfig, TrainResult, train, validation_table
+
+    ds = build_dataset(files)
+    tc = TrainConfig(max_epochs=epochs, patience=patience, seed=seed)
+    kinds: tuple[ModelKind, ...] = ("learned", "ablation")
+    results: dict[str, TrainResult] = {k: train(k, ds, tc, progress=progress) for k in kinds}
+    table = {k: dataclasses.asdict(v) for k, v in validation_table(ds, results).items()}
+    models = Models.in_dir(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    va = ds.val_index
+    for kind, r in results.items():
+        path = models.for_mode(kind)
+        if path is None:
+            raise ValueError(f"no model file for {kind}")
+        release(
+            r.model,
+            r.kind,
+            path,
+            data=ds.summary(),
+            training=checkpoint.training_record(r),
+            validation_rmse=table,
+            val_imu=ds.imu[va],
+            val_desired=ds.desired[va],
+            dynamic_batch=False,
+        )
+    return TrainingReport(
+        models=models,
+        data_hash=ds.content_hash,
+        samples=len(ds),
+        validation_rmse=table,
+        epochs_run={k: r.epochs_run for k, r in results.items()},
+    )
+
+
+def drive(
+    specs: Sequence[LapSpec], workers: int, *, desc: str = "laps", progress: bool = False
+) -> list[LapResult]:
+    """Step 3: every lap, in ``workers`` processes; the results in a fixed order."""
+    bar = tqdm(total=len(specs), desc=desc, unit="lap", disable=not progress)
+    results: list[LapResult] = []
+    try:
+        if workers == 1 or len(specs) <= 1:
+            for spec in specs:
+                results.append(fast.run_lap(spec))
+                bar.update()
+        else:
+            with _pool(min(workers, len(specs)), None) as pool:
+                for r in pool.imap_unordered(_drive_lap, specs, chunksize=1):
+                    results.append(r)
+                    bar.update()
+    finally:
+        bar.close()
+    return sorted(results, key=lambda r: (r.track, r.mode, r.speed, r.trial))
+
+
+def run_experiment(
+    cfg: ExperimentConfig,
+    out: Path,
+    *,
+    models: Models | None = None,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> ExperimentResult:
+    """All four steps (the first two skipped when ``models`` are given); files under ``out``."""
+    say = log or (lambda _: None)
+    out.mkdir(parents=True, exist_ok=True)
+    phases: dict[str, float] = {}
+    t_all = time.perf_counter()
+    training = None
+    if models is None:
+        t0 = time.perf_counter()
+        rec = collect(cfg, out / "collection", progress=progress)
+        phases["collect"] = time.perf_counter() - t0
+        files = [f for r in rec for f in r.files]
+        say(
+            f"collected {sum(r.sim_seconds for r in rec) / 60:.1f} simulated minutes "
+            f"({sum(r.commands for r in rec)} commands) in {phases['collect']:.1f} s"
+        )
+        t0 = time.perf_counter()
+        training = train_models(
+            files,
+            out / "models",
+            seed=cfg.seed,
+            epochs=cfg.epochs,
+            patience=cfg.patience,
+            progress=progress,
+        )
+        phases["train"] = time.perf_counter() - t0
+        models = training.models
+        say(f"trained on {training.samples} samples in {phases['train']:.1f} s")
+    for path in (models.learned, models.ablation):
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such model (train it, or pass --models DIR)")
+
+    laps: list[LapResult] = []
+    for track, specs in lap_specs(cfg, models).items():
+        t0 = time.perf_counter()
+        laps += drive(specs, cfg.workers, desc=f"{track} laps", progress=progress)
+        phases[f"drive_{track}"] = time.perf_counter() - t0
+        say(f"{track}: {len(specs)} laps in {phases[f'drive_{track}']:.1f} s")
+
+    t0 = time.perf_counter()
+    summaries = {
+        "backyard": _summary(laps, "backyard", cfg.backyard_speeds, cfg.backyard_modes, cfg),
+        "indoor": _summary(laps, "indoor", cfg.indoor_speeds, cfg.indoor_modes, cfg),
+    }
+    result = ExperimentResult(cfg, out, models, training, tuple(laps), summaries, phases)
+    written = write_outputs(result)
+    phases["report"] = time.perf_counter() - t0
+    phases["total"] = time.perf_counter() - t_all
+    result = dataclasses.replace(result, files=tuple(written))
+    (out / "results.json").write_text(json.dumps(to_json_all(result), indent=1) + "\n")
+    return result
+
+
+def _summary(
+    laps: Iterable[LapResult],
+    track: str,
+    speeds: Sequence[float],
+    modes: Sequence[str],
+    cfg: ExperimentConfig,
+) -> TrackSummary:
+    setup = fast.TRACKS[track]
+    turns = [t.name for t in fast.track_for(setup.route_file, cfg.corridor_width).turns]
+    return summarise(laps, track, turns, speeds, modes, cfg.laps)
+
+
+def write_outputs(result: ExperimentResult) -> list[Path]:
+    """The tables (text, Markdown, the paper's YAML layout) and the figures under ``out``."""
+    from automata.bench import plots  # matplotlib: only when there is something to draw
+
+    out = result.out
+    written = []
+    text = "\n\n".join(format_text(s) for s in result.summaries.values())
+    (out / "report.txt").write_text(text + "\n")
+    md = "\n\n".join(format_markdown(s) for s in result.summaries.values())
+    (out / "report.md").write_text(md + "\n")
+    (out / "results.yaml").write_text(
+        yaml.safe_dump(paper_layout(result.summaries.values()), sort_keys=False)
+    )
+    written += [out / "report.txt", out / "report.md", out / "results.yaml"]
+    plot_dir = out / "plots"
+    plot_dir.mkdir(exist_ok=True)
+    cfg = result.config
+    for name, summary in result.summaries.items():
+        track = fast.track_for(fast.TRACKS[name].route_file, cfg.corridor_width)
+        mine = [r for r in result.laps if r.track == name]
+        for v in summary.speeds:
+            written.append(
+                plots.plot_trajectories(
+                    track, mine, v, list(summary.controllers), plot_dir / f"{name}_{v:.1f}.png"
+                )
+            )
+        written.append(plots.plot_failure_rates(summary, plot_dir / f"{name}_failure_rates.png"))
+    return written
+
+
+def _clean(value: Any) -> Any:
+    """JSON has no NaN: a non-finite float becomes null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def to_json_all(result: ExperimentResult) -> dict[str, Any]:
+    """The experiment as one JSON object (what ``automata bench experiment --json`` prints)."""
+    cfg = result.config
+    backyard = [r for r in result.laps if r.track == "backyard"]
+    drive_backyard = result.phases.get("drive_backyard", math.nan)
+    training = result.training
+    out: dict[str, Any] = _clean(
+        {
+            "tracks": {name: to_json(s) for name, s in result.summaries.items()},
+            "laps": len(result.laps),
+            "laps_per_second": result.laps_per_second,
+            "backyard_laps": len(backyard),
+            "backyard_laps_per_second": len(backyard) / drive_backyard,
+            "phases_s": dict(result.phases),
+            "config": dataclasses.asdict(cfg),
+            "models": {
+                "learned": result.models.learned,
+                "ablation": result.models.ablation,
+                "trained": training is not None,
+                "data_hash": None if training is None else training.data_hash,
+                "samples": None if training is None else training.samples,
+                "validation_rmse": None if training is None else training.validation_rmse,
+                "epochs_run": None if training is None else training.epochs_run,
+            },
+            "out": result.out,
+        }
+    )
+    return out

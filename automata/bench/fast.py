@@ -1,0 +1,523 @@
+"""Fast mode: the runtime's control step drives the simulator on its virtual clock, in-process.
+
+``run_lap`` drives one lap of a track with the very ``Controller.step`` the runtime calls (route,
+baseline, IKD policy, supervisor) and ``run_collection`` drives the paper's random data
+collection with the runtime's ``CollectStep``, recorded with the runtime's ``RecordingWriter``.
+Nothing waits for a wall clock: the simulator is stepped from one sensor or control instant to
+the next, so a run is deterministic for its seed and many times faster than real time.
+
+The schedule is the car's: IMU samples at 200 Hz (pushed into ``controller.window`` as the
+runtime's listener does), LiDAR scans and localization poses at 40 Hz, VESC telemetry at the
+configured poll rate (50 Hz), the control step at ``controller.rate_hz`` (40 Hz). The final
+command goes to ``Simulator.step`` at every instant, as the VESC driver resends it. A failure
+(wall touched, or stuck) makes the simulator put the car back after the blamed turn; the
+controller's tracker is then told (``Controller.restart_lap``) to find the car afresh.
+
+One workaround, on by default (``LapSpec.speed_state="desired"``): ``Controller.step`` gives the
+baseline the supervisor's last *final* command as the current speed. With an IKD model in the
+loop that final command already carries the model's correction, so the baseline's 1-D speed
+profile integrates the correction step after step and the speed runs away to the car's limit
+whatever the target (a learned model asking for +0.2 m/s on grass drove the 1.6 m/s laps at
+3 m/s). ``DesiredSpeedSupervisor`` is the real supervisor, step for step, except that while
+autonomous its ``last_output`` reports the speed of the previous u_B (the desired motion, which
+``Controller.step`` passes it as the fallback), which is what the baseline's speed profile
+needs. ``speed_state="final"`` drives the controller exactly as shipped.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Final, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from automata import config as config_mod
+from automata.bench.failures import Failure
+from automata.bench.simulator import SimConfig, Simulator
+from automata.bench.terrain import BACKYARD, INDOOR, Terrain, TerrainLayout
+from automata.bench.track import TRACKS_DIR, Track, load_track
+from automata.config import CarConfig, Config, SupervisorConfig
+from automata.control.controller import Controller, StepInputs, with_target_speed
+from automata.control.ikd import IkdPolicy, Mode
+from automata.control.imu_window import ImuWindow
+from automata.control.supervisor import (
+    ALL_INPUTS,
+    Input,
+    Supervisor,
+    SupervisorInputs,
+    SupervisorOutput,
+    monitored_inputs,
+)
+from automata.control.teleop import CollectStep
+from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
+from automata.planning.baseline import Baseline
+from automata.planning.route import Route, Tracker, load_route
+from automata.record import schema
+from automata.record.writer import RecordingWriter
+
+SCAN_HZ: Final = 40  # the UST-10LX sweeps at 40 Hz
+POSE_HZ: Final = 40  # the localizer's output rate on the car
+# A lap that takes this many times its length at the target speed (plus the slack) is not
+# going to end: the run stops and the lap is reported incomplete.
+LAP_TIME_FACTOR: Final = 4.0
+LAP_TIME_SLACK_S: Final = 20.0
+TRACE_EVERY: Final = 4  # control steps between trajectory points (10 Hz at 40 Hz)
+# The recorder's queue is bounded and put() never blocks; collection outruns the writer thread
+# by far, so the producer waits for the thread whenever a quarter of the queue is taken.
+_RECORD_QUEUE: Final = 1 << 16
+_RECORD_BACKLOG: Final = _RECORD_QUEUE // 4
+_RECORD_WAIT_S: Final = 30.0  # the writer drains 16 000 records in well under a second
+_RECORD_FLUSH_S: Final = 0.05  # chunk flush interval while collecting: short waits above
+
+TrackName = Literal["backyard", "indoor"]
+
+
+class FastModeError(RuntimeError):
+    """A fast-mode run that cannot go on (a schedule that does not fit the physics clock)."""
+
+
+@dataclass(frozen=True, slots=True)
+class TrackSetup:
+    """A track, the terrain layout it lies on, and the route file the controller follows."""
+
+    name: TrackName
+    route_file: Path
+    layout: TerrainLayout
+
+
+TRACKS: Final[dict[str, TrackSetup]] = {
+    "backyard": TrackSetup("backyard", TRACKS_DIR / "backyard_8turn.yaml", BACKYARD),
+    "indoor": TrackSetup("indoor", TRACKS_DIR / "indoor_4turn.yaml", INDOOR),
+}
+
+
+def bench_config(**overrides: object) -> Config:
+    """The shipped bench config (``automata/configs/bench.yaml``) with dotted-key overrides."""
+    if not overrides:
+        return _shipped_bench_config()
+    return config_mod.load(config_mod.shipped("bench"), overrides=overrides)
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_bench_config() -> Config:
+    return config_mod.load(config_mod.shipped("bench"))
+
+
+@dataclass(frozen=True, slots=True)
+class FailureRecord:
+    """One failure in a lap: which turn it was blamed on, what happened, when and where."""
+
+    turn: str
+    kind: str
+    t: float  # s since the start of the lap
+    x: float
+    y: float
+
+    @staticmethod
+    def of(f: Failure, start_ns: int) -> FailureRecord:
+        return FailureRecord(f.turn, f.kind, (f.t_ns - start_ns) / 1e9, f.x, f.y)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class LapResult:
+    """One lap: its setting, failures, cross-track error and a 10 Hz trace of the true path."""
+
+    track: str
+    mode: str
+    speed: float
+    trial: int
+    seed: int
+    completed: bool  # the lap's length was covered before the time limit
+    sim_seconds: float
+    failures: tuple[FailureRecord, ...]
+    cross_track_mean: float  # m, mean |offset| of the true position from the path per step
+    cross_track_max: float
+    model_share: float  # control steps whose command came from the model (0 for baseline)
+    # (n, 2) x, y of the base at 10 Hz; a row of NaN where the car was put back after a failure
+    trace: npt.NDArray[np.float32] = field(repr=False)
+
+    @property
+    def failed_turns(self) -> frozenset[str]:
+        """Turns that failed at least once in this lap (a trial of a turn fails or not)."""
+        return frozenset(f.turn for f in self.failures)
+
+
+@dataclass(frozen=True, slots=True)
+class Schedule:
+    """Sensor and control periods in physics steps (each rate must divide the physics rate)."""
+
+    physics_ns: int
+    control: int
+    odometry: int
+    scan: int
+    pose: int
+
+    @staticmethod
+    def of(cfg: Config, sim: SimConfig) -> Schedule:
+        def ticks(name: str, hz: float) -> int:
+            n = sim.physics_hz / hz
+            if abs(n - round(n)) > 1e-9 or round(n) < 1:
+                raise FastModeError(
+                    f"{name} at {hz:g} Hz is not a whole number of "
+                    f"{sim.physics_hz} Hz physics steps"
+                )
+            return round(n)
+
+        return Schedule(
+            physics_ns=1_000_000_000 // sim.physics_hz,
+            control=ticks("controller.rate_hz", cfg.controller.rate_hz),
+            odometry=ticks("vesc.poll_rate_hz", cfg.vesc.poll_rate_hz),
+            scan=ticks("the LiDAR", SCAN_HZ),
+            pose=ticks("localization", POSE_HZ),
+        )
+
+    def events(self) -> Iterator[tuple[int, bool, bool, bool, bool]]:
+        """(physics steps to the next instant, odometry, pose, scan, control due there), forever.
+
+        The first instant is t = 0 itself (0 steps), where every reading and a first control
+        step happen, as when the runtime starts with all devices streaming.
+        """
+        periods = (self.odometry, self.pose, self.scan, self.control)
+        tick = 0
+        yield 0, True, True, True, True
+        while True:
+            nxt = min((tick // p + 1) * p for p in periods)
+            due = tuple(nxt % p == 0 for p in periods)
+            yield nxt - tick, due[0], due[1], due[2], due[3]
+            tick = nxt
+
+
+class DesiredSpeedSupervisor(Supervisor):
+    """The supervisor, with the baseline's speed state taken from u_B (module docstring)."""
+
+    def __init__(
+        self, config: SupervisorConfig, car: CarConfig, monitored: Iterable[Input] = ALL_INPUTS
+    ) -> None:
+        super().__init__(config, car, monitored)
+        self._desired_speed: float | None = None
+
+    @property
+    def last_output(self) -> SupervisorOutput:
+        last = super().last_output
+        if self._desired_speed is None or not last.autonomous:
+            return last
+        return replace(last, command=Command(self._desired_speed, last.command.curvature))
+
+    def step(
+        self,
+        inputs: SupervisorInputs,
+        proposed: Command | None,
+        now_ns: int,
+        fallback: Command | None = None,
+    ) -> SupervisorOutput:
+        out = super().step(inputs, proposed, now_ns, fallback)
+        self._desired_speed = None
+        if fallback is not None and math.isfinite(fallback.speed):
+            lo, hi = self.speed_range  # u_B within the limit the supervisor puts on any command
+            self._desired_speed = min(max(fallback.speed, lo), hi)
+        return out
+
+
+class PolicyCache:
+    """IKD policies by (mode, model file): onnxruntime sessions are loaded once per process.
+
+    A policy holds no per-run state besides its counters, which ``run_lap`` reads as
+    differences, so the laps a process drives share one session per model.
+    """
+
+    def __init__(self) -> None:
+        self._policies: dict[tuple[str, str], IkdPolicy] = {}
+
+    def get(self, cfg: Config) -> IkdPolicy:
+        c = cfg.controller
+        key = (c.mode, str(c.model))
+        if key not in self._policies:
+            self._policies[key] = IkdPolicy.from_config(c, cfg.car, cfg.imu)
+        return self._policies[key]
+
+
+_DEFAULT_POLICIES = PolicyCache()
+_ROUTES: dict[Path, Route] = {}
+_TRACKS: dict[tuple[Path, float], Track] = {}
+_TERRAINS: dict[tuple[TerrainLayout, int, int], Terrain] = {}
+_TERRAINS_KEPT = 32  # about 3 MB each: an experiment's 10 laps x 2 tracks, with room
+
+
+def route_for(path: Path) -> Route:
+    """The route of a track file, loaded once per process."""
+    if path not in _ROUTES:
+        _ROUTES[path] = load_route(path)
+    return _ROUTES[path]
+
+
+def track_for(path: Path, corridor_width: float) -> Track:
+    """The simulator's track (walls) for a file and width, built once per process."""
+    key = (path, corridor_width)
+    if key not in _TRACKS:
+        _TRACKS[key] = load_track(path, corridor_width)
+    return _TRACKS[key]
+
+
+SpeedState = Literal["desired", "final"]
+
+
+def terrain_for(layout: TerrainLayout, seed: int, lap: int) -> Terrain:
+    """A terrain with one lap's jitter, rasterised once per process (the settings of an
+    experiment drive the same laps' terrains)."""
+    key = (layout, seed, lap)
+    if key not in _TERRAINS:
+        if len(_TERRAINS) >= _TERRAINS_KEPT:
+            _TERRAINS.clear()
+        _TERRAINS[key] = Terrain.generate(layout, seed, lap)
+    return _TERRAINS[key]
+
+
+def make_controller(
+    cfg: Config,
+    route: Route,
+    policies: PolicyCache | None = None,
+    speed_state: SpeedState = "desired",
+) -> Controller:
+    """A fresh controller as ``Controller.from_config`` builds it, sharing a cached policy;
+    ``speed_state`` "desired" puts in the ``DesiredSpeedSupervisor`` workaround."""
+    supervisor_type = DesiredSpeedSupervisor if speed_state == "desired" else Supervisor
+    return Controller(
+        route=route,
+        tracker=Tracker(
+            route,
+            search_window=cfg.route.search_window,
+            carrot_distance=cfg.controller.carrot_distance,
+        ),
+        baseline=Baseline(cfg.car, cfg.controller, mount_x=cfg.lidar.mount_x),
+        policy=(policies or _DEFAULT_POLICIES).get(cfg),
+        window=ImuWindow.from_config(cfg.imu, cfg.supervisor),
+        supervisor=supervisor_type(cfg.supervisor, cfg.car, monitored=monitored_inputs(cfg, "run")),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class LapSpec:
+    """One seeded lap: the track, the controller and its target speed, the trial's seeds.
+
+    ``terrain_seed`` fixes the terrain's smooth field. ``trial`` (0, 1, ...) numbers the laps
+    of a setting: lap ``trial`` has the terrain jitter (the reshuffled leaves) of lap
+    ``trial + 1``, lap 0's being the one the training data is collected on. ``seed`` seeds the
+    car's and the sensors' noise.
+    """
+
+    track: TrackName
+    mode: Mode
+    speed: float
+    trial: int
+    seed: int
+    terrain_seed: int = 0
+    model: Path | None = None
+    corridor_width: float = 1.0
+    carrot_distance: float | None = None  # None: the bench config's
+    speed_state: SpeedState = "desired"  # see the module docstring
+    sim: SimConfig = field(default_factory=SimConfig)
+
+
+def lap_config(spec: LapSpec, base: Config | None = None) -> Config:
+    """The run config of a lap: the bench config with the lap's mode, model, speed and route."""
+    cfg = base or bench_config()
+    setup = TRACKS[spec.track]
+    controller = replace(cfg.controller, mode=spec.mode, model=spec.model)
+    if spec.carrot_distance is not None:
+        controller = replace(controller, carrot_distance=spec.carrot_distance)
+    cfg = replace(cfg, controller=controller, route=replace(cfg.route, file=setup.route_file))
+    return with_target_speed(cfg, spec.speed)
+
+
+def run_lap(
+    spec: LapSpec,
+    *,
+    base: Config | None = None,
+    policies: PolicyCache | None = None,
+    on_step: Callable[[Simulator], None] | None = None,
+) -> LapResult:
+    """Drive one lap from rest at the start line; see the module docstring for the schedule."""
+    cfg = lap_config(spec, base)
+    setup = TRACKS[spec.track]
+    track = track_for(setup.route_file, spec.corridor_width)
+    terrain = terrain_for(setup.layout, spec.terrain_seed, spec.trial + 1)
+    sim = Simulator(track, terrain, seed=spec.seed, car_config=cfg.car, config=spec.sim, start=None)
+    controller = make_controller(cfg, route_for(setup.route_file), policies, spec.speed_state)
+    before = controller.policy.counters().model
+
+    schedule = Schedule.of(cfg, spec.sim)
+    h = schedule.physics_ns / 1e9
+    max_ticks = max(1, math.floor(0.1 / h + 1e-9))  # Simulator.step takes at most 0.1 s
+    target = sim.distance + track.length
+    deadline = LAP_TIME_FACTOR * track.length / max(spec.speed, 0.1) + LAP_TIME_SLACK_S
+    start_ns = sim.now_ns
+
+    window = controller.window
+    imu: ImuSample | None = None
+    pose: Pose | None = None
+    scan: Scan | None = None
+    odom: Odometry | None = None
+    command: Command = STOP
+    failures: list[FailureRecord] = []
+    offsets: list[float] = []
+    trace: list[tuple[float, float]] = []
+    steps = 0
+    for ticks, due_odom, due_pose, due_scan, due_control in schedule.events():
+        while ticks > 0:
+            n = min(ticks, max_ticks)
+            ticks -= n
+            for f in sim.step(command, n * h):
+                failures.append(FailureRecord.of(f, start_ns))
+                controller.restart_lap()
+                trace += [(f.x, f.y), (math.nan, math.nan)]  # the car was carried away
+            for sample in sim.imu_samples():
+                window.push(sample)
+                imu = sample
+        if sim.distance >= target or sim.time >= deadline:
+            break
+        if due_odom:
+            odom = sim.odometry()
+        if due_pose:
+            pose = sim.pose()
+        if due_scan:
+            scan = sim.scan()
+        if due_control:
+            result = controller.step(StepInputs(imu, pose, scan, odom), sim.now_ns)
+            command = result.final.command
+            loc = sim.location
+            if loc is not None:
+                offsets.append(abs(loc.offset))
+            if steps % TRACE_EVERY == 0:
+                trace.append((sim.state.x, sim.state.y))
+            steps += 1
+            if on_step is not None:
+                on_step(sim)
+    model_steps = controller.policy.counters().model - before
+    return LapResult(
+        track=spec.track,
+        mode=spec.mode,
+        speed=spec.speed,
+        trial=spec.trial,
+        seed=spec.seed,
+        completed=sim.distance >= target,
+        sim_seconds=sim.time,
+        failures=tuple(failures),
+        cross_track_mean=float(np.mean(offsets)) if offsets else math.nan,
+        cross_track_max=float(np.max(offsets)) if offsets else math.nan,
+        model_share=model_steps / steps if steps else 0.0,
+        trace=np.asarray(trace, dtype=np.float32).reshape(-1, 2),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class CollectionResult:
+    """What ``run_collection`` wrote: the recording's files and its record counts."""
+
+    files: tuple[Path, ...]
+    sim_seconds: float
+    commands: int
+    imu_samples: int
+    dropped: int  # records the writer could not take (0 unless the disk failed)
+
+
+def run_collection(
+    out_dir: Path,
+    *,
+    minutes: float,
+    seed: int,
+    terrain_seed: int = 0,
+    base: Config | None = None,
+    prefix: str = "collect",
+    progress: Callable[[float], None] | None = None,
+) -> CollectionResult:
+    """The paper's data collection: the random driver for ``minutes`` over the backyard terrain.
+
+    The car drives free (no walls: the terrain map repeats beyond its bounds), through the
+    runtime's ``CollectStep`` and its supervisor, recorded like ``automata collect`` records:
+    IMU, odometry, poses, the final command and the supervisor's state, all at their car rates.
+    Scans are not recorded: the training box does not read them and they would be most of the
+    file. ``prefix`` starts the file names (the training box orders sessions by name).
+    ``progress`` is called with the simulated seconds done, about once a second of them.
+    """
+    cfg = base or bench_config()
+    cfg = replace(
+        cfg,
+        collect=replace(cfg.collect, drive="random", seed=seed),
+        record=replace(cfg.record, directory=out_dir),
+    )
+    sim_cfg = SimConfig()
+    schedule = Schedule.of(cfg, sim_cfg)
+    sim = Simulator(None, terrain_for(BACKYARD, terrain_seed, 0), seed=seed, config=sim_cfg)
+    step_fn = CollectStep(cfg, seed)
+    writer = RecordingWriter(
+        out_dir,
+        config=config_mod.to_dict(cfg) | {"mode": "collect", "bench": "fast"},
+        prefix=prefix,
+        rotate_bytes=int(cfg.record.rotate_megabytes * 1e6),
+        rotate_seconds=max(cfg.record.rotate_seconds, minutes * 60.0 + 60.0),
+        queue_size=_RECORD_QUEUE,
+        flush_interval=_RECORD_FLUSH_S,
+    )
+    h = schedule.physics_ns / 1e9
+    end = minutes * 60.0
+    imu: ImuSample | None = None
+    odom: Odometry | None = None
+    command: Command = STOP
+    commands = imus = 0
+    next_report = 1.0
+    try:
+        for ticks, due_odom, due_pose, _, due_control in schedule.events():
+            if ticks:
+                sim.step(command, ticks * h)
+                for sample in sim.imu_samples():
+                    writer.put(schema.TOPIC_IMU, sample.t_host_ns, sample)
+                    imu = sample
+                    imus += 1
+            if sim.time >= end:
+                break
+            now = sim.now_ns
+            if due_odom:
+                odom = sim.odometry()
+                writer.put(schema.TOPIC_ODOM, now, odom)
+            if due_pose:
+                writer.put(schema.TOPIC_POSE, now, sim.pose())
+            if due_control:
+                result = step_fn.step(StepInputs(imu=imu, odometry=odom), now)
+                command = result.final.command
+                writer.put(schema.TOPIC_COMMAND_FINAL, now, command)
+                final = result.final
+                writer.put(
+                    schema.TOPIC_SUPERVISOR,
+                    now,
+                    {
+                        "state": final.state.value,
+                        "reasons": [r.value for r in final.reasons],
+                        "limits": [lim.value for lim in final.limits],
+                        "autonomous": final.autonomous,
+                        "source": "random",
+                        "fallback": None,
+                    },
+                )
+                commands += 1
+                stats = writer.stats
+                if stats.enqueued - stats.written - stats.invalid > _RECORD_BACKLOG:
+                    writer.wait_flushed(now - 1, _RECORD_WAIT_S)
+            if progress is not None and sim.time >= next_report:
+                progress(sim.time)
+                next_report += 1.0
+    finally:
+        writer.close()
+    if progress is not None:
+        progress(sim.time)
+    return CollectionResult(
+        files=tuple(writer.files),
+        sim_seconds=sim.time,
+        commands=commands,
+        imu_samples=imus,
+        dropped=writer.stats.dropped,
+    )
