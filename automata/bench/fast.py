@@ -231,11 +231,15 @@ class PolicyCache:
     """
 
     def __init__(self) -> None:
-        self._policies: dict[tuple[str, str], IkdPolicy] = {}
+        self._policies: dict[tuple[str, str, int, int], IkdPolicy] = {}
 
     def get(self, cfg: Config) -> IkdPolicy:
         c = cfg.controller
-        key = (c.mode, str(c.model))
+        stamp = (0, 0)
+        if c.model is not None:
+            st = c.model.stat()  # a model rewritten in place (retrained) is loaded afresh
+            stamp = (st.st_mtime_ns, st.st_size)
+        key = (c.mode, str(c.model), *stamp)
         if key not in self._policies:
             self._policies[key] = IkdPolicy.from_config(c, cfg.car, cfg.imu)
         return self._policies[key]

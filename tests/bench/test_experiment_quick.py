@@ -1,0 +1,136 @@
+"""The experiment end to end, small: collect, train, drive every controller, report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from automata.bench.experiment import (
+    ExperimentConfig,
+    ExperimentResult,
+    Models,
+    lap_seed,
+    lap_specs,
+    run_experiment,
+    to_json_all,
+)
+from automata.cli import main
+from automata.config import CarConfig, ControllerConfig, ImuConfig
+from automata.control.ikd import IkdPolicy
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
+    return run_experiment(ExperimentConfig.quick(seed=1), tmp_path_factory.mktemp("quick"))
+
+
+def _no_nan(text: str) -> object:
+    def refuse(name: str) -> None:
+        raise ValueError(f"{name} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
+    cfg = quick.config
+    assert set(quick.phases) >= {"collect", "train", "drive_backyard", "drive_indoor", "total"}
+    assert quick.training is not None
+    assert quick.training.samples > 1000
+    # Every controller drove every setting once.
+    expected = len(cfg.backyard_speeds) * 3 + len(cfg.indoor_speeds) * 2
+    assert len(quick.laps) == expected
+    assert {(r.track, r.mode) for r in quick.laps} == {
+        ("backyard", "baseline"),
+        ("backyard", "ablation"),
+        ("backyard", "learned"),
+        ("indoor", "baseline"),
+        ("indoor", "learned"),
+    }
+    for r in quick.laps:
+        if r.mode == "baseline":
+            assert r.model_share == 0.0
+        else:  # the model drove (the learned one once its IMU window had filled)
+            assert r.model_share > 0.5, (r.track, r.mode, r.speed)
+    # The trained models satisfy the runtime's contract.
+    car, imu = CarConfig(), ImuConfig()
+    for kind in ("learned", "ablation"):
+        path = quick.models.for_mode(kind)
+        assert path is not None
+        assert path.with_suffix(".card.md").is_file()
+        IkdPolicy.from_config(ControllerConfig(mode=kind, model=path), car, imu)  # type: ignore[arg-type]
+
+
+def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) -> None:
+    out = quick.out
+    data = _no_nan((out / "results.json").read_text())
+    assert isinstance(data, dict)
+    assert data["laps"] == len(quick.laps)
+    assert data["laps_per_second"] > 0
+    back = data["tracks"]["backyard"]["controllers"]
+    assert set(back) == {"baseline", "ablation", "learned"}
+    for c in back.values():
+        assert len(c["failed_turns"]) == len(quick.config.backyard_speeds)
+        assert all(len(row) == 8 for row in c["failed_turns"])
+        assert 0.0 <= c["success_rate"] <= 1.0
+        assert c["cross_track_mean_m"] > 0.0
+        assert c["paper_failed_turns"] is not None
+    assert set(data["tracks"]["indoor"]["controllers"]) == {"baseline", "learned"}
+    paper = yaml.safe_load((out / "results.yaml").read_text())
+    assert set(paper) == {"seen", "unseen"}
+    assert paper["seen"]["trials_per_turn"] == 1
+    assert paper["seen"]["baseline"] == back["baseline"]["failed_turns"]
+    text = (out / "report.txt").read_text()
+    assert "paper" in text
+    assert "learned" in text
+    for v in quick.config.backyard_speeds:
+        png = out / "plots" / f"backyard_{v:.1f}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "plots" / "indoor_failure_rates.png").stat().st_size > 1000
+    assert to_json_all(quick)["tracks"] == data["tracks"]
+
+
+def test_laps_are_paired_across_controllers() -> None:
+    cfg = ExperimentConfig(laps=2, backyard_speeds=(2.0,), indoor_speeds=(2.4,))
+    specs = lap_specs(cfg, Models(Path("l.onnx"), Path("a.onnx")))
+    back = specs["backyard"]
+    assert len(back) == 2 * 3
+    by_trial: dict[int, set[int]] = {}
+    for s in back:
+        by_trial.setdefault(s.trial, set()).add(s.seed)
+        assert s.model == (None if s.mode == "baseline" else Path(f"{s.mode[0]}.onnx"))
+    assert all(len(seeds) == 1 for seeds in by_trial.values())  # one seed per trial
+    assert by_trial[0] != by_trial[1]
+    assert lap_seed(0, "backyard", 2.0, 0) != lap_seed(0, "indoor", 2.0, 0)
+    assert lap_seed(0, "backyard", 2.0, 0) != lap_seed(1, "backyard", 2.0, 0)
+
+
+def test_cli_experiment_json_drives_given_models(
+    quick: ExperimentResult, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    models_dir = quick.models.learned.parent
+    argv = ["bench", "experiment", "--quick", "--json", "--no-progress"]
+    argv += ["--out", str(tmp_path), "--models", str(models_dir), "--seed", "1"]
+    assert main(argv) == 0
+    data = _no_nan(capsys.readouterr().out)
+    assert isinstance(data, dict)
+    assert data["models"]["trained"] is False
+    assert "collect" not in data["phases_s"]
+    # The same models, seeds and settings drive the same laps as in the full run.
+    ours = json.loads((quick.out / "results.json").read_text())["tracks"]
+    assert data["tracks"] == ours
+
+
+def test_cli_lap_and_collect(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "lap", "--speed", "2.5", "--json"]) == 0
+    lap = json.loads(capsys.readouterr().out)
+    assert lap["completed"] is True
+    assert lap["failures"]  # 2.5 m/s on the backyard fails some turn
+    out = tmp_path / "rec" / "data.mcap"
+    assert main(["bench", "collect", "--out", str(out), "--minutes", "0.1", "--seed", "3"]) == 0
+    assert out.is_file()
+    assert list(out.parent.iterdir()) == [out]  # no leftovers next to it
+    assert main(["bench", "collect", "--out", str(out), "--minutes", "0.1", "--seed", "3"]) == 1
+    assert main(["bench", "lap", "--speed", "2.0", "--mode", "learned"]) == 2

@@ -1,0 +1,86 @@
+"""The report: failed-turn counts per speed x turn, success rates, the paper beside them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from automata.bench.fast import FailureRecord, LapResult
+from automata.bench.report import PAPER, format_markdown, format_text, paper_layout, summarise
+
+TURNS = [f"T{i}" for i in range(1, 9)]
+
+
+def _lap(mode: str, speed: float, trial: int, failed: list[str], xte: float = 0.1) -> LapResult:
+    fails = tuple(FailureRecord(t, "collision", 1.0 + i, 0.0, 0.0) for i, t in enumerate(failed))
+    return LapResult(
+        track="backyard",
+        mode=mode,
+        speed=speed,
+        trial=trial,
+        seed=trial,
+        completed=True,
+        sim_seconds=20.0,
+        failures=fails,
+        cross_track_mean=xte,
+        cross_track_max=0.3,
+        model_share=0.0 if mode == "baseline" else 0.9,
+        trace=np.zeros((0, 2), np.float32),
+    )
+
+
+def test_counts_laps_per_turn_not_failures() -> None:
+    laps = [
+        _lap("baseline", 2.0, 0, ["T5", "T5", "T7"], xte=0.1),  # T5 twice in one lap: one trial
+        _lap("baseline", 2.0, 1, ["T5"], xte=0.3),
+        _lap("baseline", 1.6 + 0.1 * 7, 0, []),  # 2.3000000000000003 is the 2.3 row
+        _lap("baseline", 2.3, 1, ["T1"]),
+        _lap("learned", 2.0, 0, []),
+        _lap("learned", 9.9, 0, ["T1"]),  # not a speed of the table: ignored
+    ]
+    s = summarise(laps, "backyard", TURNS, [2.0, 2.3], ["baseline", "learned"], 2)
+    b = s.controllers["baseline"]
+    assert b.failed == ((0, 0, 0, 0, 2, 0, 1, 0), (1, 0, 0, 0, 0, 0, 0, 0))
+    assert b.laps == (2, 2)
+    assert b.failures == 5
+    assert b.attempts == 32
+    assert math.isclose(b.success_rate, 1 - 4 / 32)
+    assert math.isclose(b.cross_track_mean, (0.1 + 0.3 + 0.1 + 0.1) / 4)
+    assert b.failure_rate_per_speed() == [3 / 16, 1 / 16]
+    assert b.failure_rate_per_turn()[4] == 2 / 4
+    learned = s.controllers["learned"]
+    assert learned.laps == (1, 0)
+    assert learned.success_rate == 1.0
+    assert math.isnan(learned.failure_rate_per_speed()[1])
+
+
+def test_paper_rates_beside_ours() -> None:
+    speeds = PAPER["seen"]["speeds"]
+    s = summarise([], "backyard", TURNS, speeds, ["baseline", "ablation", "learned"], 10)
+    for mode, rate in PAPER["seen"]["success_rate"].items():
+        assert s.controllers[mode].paper_success_rate is not None
+        assert abs(s.controllers[mode].paper_success_rate - rate) < 6e-4  # type: ignore[operator]
+    assert s.paper_table("baseline") == PAPER["seen"]["baseline"]
+    part = summarise([], "backyard", TURNS, [2.5], ["baseline"], 10)
+    assert part.paper_table("baseline") == [PAPER["seen"]["baseline"][-1]]
+    assert part.controllers["baseline"].paper_success_rate == 1 - 48 / 80
+    other = summarise([], "backyard", TURNS, [3.0], ["baseline"], 10)
+    assert other.paper_table("baseline") is None  # the paper drove no 3.0 m/s laps
+
+
+def test_text_markdown_and_paper_layout() -> None:
+    laps = [_lap("baseline", 2.5, 0, ["T6"]), _lap("learned", 2.5, 0, [])]
+    s = summarise(laps, "backyard", TURNS, [2.5], ["baseline", "learned"], 1)
+    text = format_text(s)
+    row = next(line for line in text.splitlines() if line.strip().startswith("2.5"))
+    ours, paper = row.split("|")
+    assert ours.split()[1:] == ["0", "0", "0", "0", "0", "1", "0", "0", "1"]
+    assert paper.split() == [str(n) for n in PAPER["seen"]["baseline"][-1]] + ["48"]
+    assert "52.4%" not in text  # at 2.5 m/s alone the paper's baseline succeeded 40%
+    assert "40.0%" in text
+    md = format_markdown(s)
+    assert "| baseline | 87.5% | 40.0% |" in md
+    layout = paper_layout([s])
+    assert layout["seen"]["baseline"] == [[0, 0, 0, 0, 0, 1, 0, 0]]
+    assert layout["seen"]["success_rate"] == {"baseline": 0.875, "learned": 1.0}

@@ -1,0 +1,134 @@
+"""Fast mode: the runtime's control step driving the simulator, deterministic for a seed."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from automata.bench.failures import nearest_turn_along
+from automata.bench.fast import (
+    TRACKS,
+    DesiredSpeedSupervisor,
+    FastModeError,
+    LapResult,
+    LapSpec,
+    Schedule,
+    TrackName,
+    bench_config,
+    run_lap,
+    track_for,
+)
+from automata.bench.report import summarise
+from automata.bench.simulator import SimConfig
+from automata.control.supervisor import Supervisor, SupervisorInputs
+from automata.messages import Command
+
+CARROT = 1.3  # the experiment's planner setting
+
+
+def _lap(speed: float, seed: int, trial: int = 0, track: TrackName = "backyard") -> LapSpec:
+    return LapSpec(track, "baseline", speed, trial, seed, carrot_distance=CARROT)
+
+
+@pytest.fixture(scope="module")
+def fast_lap() -> tuple[LapSpec, LapResult]:
+    spec = _lap(2.5, seed=3)
+    return spec, run_lap(spec)
+
+
+def test_schedule_runs_each_input_at_its_rate() -> None:
+    sched = Schedule.of(bench_config(), SimConfig())
+    counts = [0, 0, 0, 0]
+    ticks = 0
+    for step, *due in sched.events():
+        ticks += step
+        if ticks >= 200:  # one simulated second at 200 Hz
+            break
+        for i, d in enumerate(due):
+            counts[i] += d
+    assert counts == [50, 40, 40, 40]  # odometry, pose, scan, control
+
+
+def test_schedule_refuses_a_rate_off_the_physics_clock() -> None:
+    cfg = bench_config(**{"controller.rate_hz": 30.0})
+    with pytest.raises(FastModeError, match=r"controller\.rate_hz"):
+        Schedule.of(cfg, SimConfig())
+
+
+def test_slow_baseline_lap_completes_cleanly() -> None:
+    r = run_lap(_lap(1.6, seed=11))
+    assert r.completed
+    assert r.failures == ()
+    length = track_for(TRACKS["backyard"].route_file, 1.0).length
+    # From rest, a lap at 1.6 m/s takes a little over length / 1.6 seconds.
+    assert length / 1.6 < r.sim_seconds < 1.5 * length / 1.6
+    assert 0.0 < r.cross_track_mean < 0.2
+    assert r.model_share == 0.0
+    assert len(r.trace) >= r.sim_seconds * 10 - 1  # 10 Hz
+
+
+def test_same_seed_same_lap(fast_lap: tuple[LapSpec, LapResult]) -> None:
+    spec, first = fast_lap
+    again = run_lap(spec)
+    assert again.failures == first.failures
+    assert again.sim_seconds == first.sim_seconds
+    np.testing.assert_array_equal(again.trace, first.trace)
+
+
+def test_other_seed_other_lap(fast_lap: tuple[LapSpec, LapResult]) -> None:
+    spec, first = fast_lap
+    other = run_lap(replace(spec, seed=spec.seed + 1))
+    n = min(len(other.trace), len(first.trace))
+    assert not np.array_equal(other.trace[:n], first.trace[:n])
+    # Another trial is another terrain jitter as well as other noise.
+    third = run_lap(replace(spec, trial=spec.trial + 1))
+    assert third.trace.shape != first.trace.shape or not np.array_equal(third.trace, first.trace)
+
+
+def test_failures_are_blamed_on_the_nearest_turn_and_reach_the_report(
+    fast_lap: tuple[LapSpec, LapResult],
+) -> None:
+    _, r = fast_lap
+    assert r.failures, "2.5 m/s on the backyard must fail some turn"
+    assert r.completed  # the car restarts after the turn and the lap goes on
+    track = track_for(TRACKS["backyard"].route_file, 1.0)
+    for f in r.failures:
+        assert f.kind in ("collision", "stuck")
+        assert 0.0 < f.t < r.sim_seconds
+        expected = nearest_turn_along(track, track.locate(f.x, f.y).s).name
+        assert f.turn == expected
+    turns = [t.name for t in track.turns]
+    s = summarise([r], "backyard", turns, [2.5], ["baseline"], 1)
+    row = s.controllers["baseline"].failed[0]
+    assert [turns[i] for i, n in enumerate(row) if n] == sorted(r.failed_turns)
+    assert s.controllers["baseline"].failures == len(r.failures)
+
+
+def test_indoor_lap_runs_on_its_own_route() -> None:
+    r = run_lap(_lap(2.0, seed=5, track="indoor"))
+    assert r.completed
+    track = track_for(TRACKS["indoor"].route_file, 1.0)
+    assert {f.turn for f in r.failures} <= {t.name for t in track.turns}
+    assert float(np.nanmax(r.trace[:, 0])) > 8.0  # it drove to the hairpin at x ~ 9 m
+
+
+def test_desired_speed_supervisor_steps_as_the_supervisor_and_reports_u_b() -> None:
+    cfg = bench_config()
+    plain = Supervisor(cfg.supervisor, cfg.car)
+    patched = DesiredSpeedSupervisor(cfg.supervisor, cfg.car)
+    for k in range(1, 60):
+        now = k * 25_000_000
+        inputs = SupervisorInputs(imu_t_ns=now, pose_t_ns=now, scan_t_ns=now, odometry_t_ns=now)
+        u_b = Command(min(2.0, 0.1 * k), 0.3)
+        u = Command(u_b.speed + 0.25, 0.4)  # a model asking for more than u_B
+        a = plain.step(inputs, u, now, fallback=u_b)
+        b = patched.step(inputs, u, now, fallback=u_b)
+        assert a == b  # the command to the VESC is the supervisor's own
+        assert plain.last_output.command.speed == a.command.speed
+        if b.autonomous:
+            assert patched.last_output.command.speed == pytest.approx(u_b.speed)
+            assert patched.last_output.command.curvature == b.command.curvature
+    assert math.isclose(plain.last_output.command.speed, 2.25)
