@@ -86,17 +86,22 @@ def default_threads() -> int:
 
 @contextlib.contextmanager
 def torch_settings(threads: int, seed: int) -> Iterator[None]:
-    """Seeded, deterministic, ``threads`` threads; the previous settings come back after."""
+    """Seeded, deterministic, ``threads`` threads, subnormals flushed; restored after."""
     prev_threads = torch.get_num_threads()
     prev_det = torch.are_deterministic_algorithms_enabled()
     torch.set_num_threads(threads or default_threads())
     torch.use_deterministic_algorithms(True)
+    # Adam's second moments of units that stopped learning decay into subnormal floats, which
+    # the CPU computes with tens of times slower: past epoch ~20 an epoch took 4x as long.
+    # Flushing them to zero changes nothing above 1e-38.
+    torch.set_flush_denormal(True)
     torch.manual_seed(seed)
     try:
         yield
     finally:
         torch.set_num_threads(prev_threads)
         torch.use_deterministic_algorithms(prev_det)
+        torch.set_flush_denormal(False)  # torch's default (it has no getter to restore from)
 
 
 def _standardised(
