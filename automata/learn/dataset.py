@@ -120,7 +120,7 @@ class Dataset:
     imu: F32  # [N, imu_window, 6] raw body frame, oldest first
     command: F32  # [N, 2] (v_c m/s, c_c 1/m): the command sent, the label
     t_ns: I64  # [N] command time, host monotonic ns of its session
-    session: npt.NDArray[np.int32]  # [N] index into the sessions, in input order
+    session: npt.NDArray[np.int32]  # [N] index of its session, in ``sessions()`` order
     val: Bool  # [N] True: validation sample
     drops: dict[str, int]  # rule -> samples dropped by it
     candidates: int  # commands considered
@@ -315,7 +315,7 @@ def _strictly_increasing(t: I64) -> I64:
     return out
 
 
-def samples_from_arrays(s: _SessionArrays, cfg: DatasetConfig) -> _SessionSamples:
+def _samples_from_arrays(s: _SessionArrays, cfg: DatasetConfig) -> _SessionSamples:
     """Apply the sample construction and the drop rules to one session's signals."""
     imu_t, raw_imu, sensor_t = _strictly_increasing(s.imu_t), s.imu, s.imu_sensor_t
     odom_t, odom_v = _strictly_increasing(s.odom_t), s.odom_v
@@ -435,7 +435,7 @@ def build_dataset(
     sources: list[SourceFile] = []
     for group in groups:
         try:
-            parts.append(samples_from_arrays(_load_session(group), cfg))
+            parts.append(_samples_from_arrays(_load_session(group), cfg))
         except RecordError as e:
             where = ", ".join(str(g.path) for g in group)
             raise DataError(where, "readable recording", str(e)) from e
