@@ -108,7 +108,9 @@ class WireCommand:
     t_ns: int  # the fake's receive time (host monotonic)
     kind: str  # MotorCommand.kind: "rpm", "brake", "release" (timeout) ...
     erpm: float  # the SET_RPM value; 0 for any other command
-    servo: float | None  # the newest SET_SERVO_POS (the driver sends it after each command)
+    # The SET_SERVO_POS that followed it (the driver writes one behind each motor command);
+    # None when none did, as after the final brakes of a session.
+    servo: float | None
     speed: float  # m/s the ERPM asks for (Ackermann.speed_from_erpm); 0 unless "rpm"
 
     @property
@@ -164,7 +166,6 @@ class Wire:
         self.commands: deque[WireCommand] = deque(maxlen=COMMANDS_KEPT)
         self.vesc.add_listener(self._on_frame)
         self._world_t_ns: int | None = None
-        self._servo: float | None = None
         self._changed = threading.Condition()
         self._async_changed: asyncio.Event | None = None
         self._started = False
@@ -216,8 +217,8 @@ class Wire:
             "localization.port": str(self.localization_port),
             "record.directory": str(self.recordings),
         }
-        if self.joystick is not None:
-            out["joystick.device"] = str(self.joystick.path)
+        # Without a fake gamepad the path names nothing, as on a car without one.
+        out["joystick.device"] = str(self.directory / "js0")
         return out
 
     @property
@@ -232,8 +233,15 @@ class Wire:
         return self.commands[-1] if self.commands else None
 
     def commands_since(self, t_ns: int) -> list[WireCommand]:
-        """The motor commands received at or after ``t_ns``, oldest first."""
-        return [c for c in list(self.commands) if c.t_ns >= t_ns]
+        """The motor commands received at or after ``t_ns``, oldest first (any thread)."""
+        out = []
+        with self._changed:
+            for c in reversed(self.commands):
+                if c.t_ns < t_ns:
+                    break
+                out.append(c)
+        out.reverse()
+        return out
 
     def wait_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Block (in another thread than the wire's loop) until ``predicate()`` holds.
@@ -290,20 +298,20 @@ class Wire:
 
     def _on_frame(self, frame: Received) -> None:
         msg = frame.message
-        if isinstance(msg, vesc_codec.SetServoPos):
-            self._servo = msg.position
-            last = self.latest
-            if last is not None and last.servo is None:
-                # The driver writes the servo right behind each motor command: pair them.
-                self.commands[-1] = WireCommand(
-                    last.t_ns, last.kind, last.erpm, msg.position, last.speed
-                )
-        elif isinstance(msg, vesc_codec.SetRpm):
-            self._record(frame.t_ns, "rpm", float(msg.erpm))
-        elif isinstance(msg, vesc_codec.SetCurrentBrake):
-            self._record(frame.t_ns, "brake", 0.0)
-        elif isinstance(msg, vesc_codec.SetDuty | vesc_codec.SetCurrent | vesc_codec.SetPos):
-            self._record(frame.t_ns, type(msg).__name__, 0.0)
+        with self._changed:  # readers of ``commands`` in other threads hold it too
+            if isinstance(msg, vesc_codec.SetServoPos):
+                last = self.latest
+                if last is not None and last.servo is None:
+                    # The driver writes the servo right behind each motor command: pair them.
+                    self.commands[-1] = WireCommand(
+                        last.t_ns, last.kind, last.erpm, msg.position, last.speed
+                    )
+            elif isinstance(msg, vesc_codec.SetRpm):
+                self._record(frame.t_ns, "rpm", float(msg.erpm))
+            elif isinstance(msg, vesc_codec.SetCurrentBrake):
+                self._record(frame.t_ns, "brake", 0.0)
+            elif isinstance(msg, vesc_codec.SetDuty | vesc_codec.SetCurrent | vesc_codec.SetPos):
+                self._record(frame.t_ns, type(msg).__name__, 0.0)
         self._notify()
 
     def _record(self, t_ns: int, kind: str, erpm: float) -> None:
