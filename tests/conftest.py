@@ -29,6 +29,9 @@ def verify_no_lingering_fds() -> Iterator[None]:
         # The event loop's own selector/self-pipe belong to pytest-asyncio's loop lifetime.
         if target.startswith("anon_inode:[eventpoll]") or target.startswith("pipe:"):
             continue
+        # Libraries that keep a file open for the life of the process once first used.
+        if "/.onnxruntime/" in target or "/mpl-data/fonts/" in target:
+            continue
         leaked.add(f"{fd} -> {target}")
     assert not leaked, f"test left file descriptors open: {sorted(leaked)}"
 
