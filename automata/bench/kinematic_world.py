@@ -26,7 +26,7 @@ from automata.drivers.ackermann import Ackermann
 
 GRAVITY = 9.81
 MAX_RANGE_MM = round(MAX_RANGE * 1000)
-HISTORY = 20_000  # states kept in ``history``: 100 s of 200 Hz IMU queries
+HISTORY = 20_000  # states kept in ``history``: a minute of the fakes' ~330 queries a second
 # A curvature this small is driven as a straight line (the arc formula divides by it).
 _STRAIGHT = 1e-9
 

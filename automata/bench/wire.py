@@ -49,6 +49,9 @@ from firmware_protocol import vesc as vesc_codec
 
 __all__ = [
     "COMMANDS_KEPT",
+    "LOCALHOST",
+    "READY_LINE",
+    "START_TIMEOUT_S",
     "STOP_TIMEOUT_S",
     "RuntimeProcess",
     "Wire",
