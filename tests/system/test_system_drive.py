@@ -117,11 +117,10 @@ def test_vesc_unplug_releases_the_motor_and_reconnects(driving: Car) -> None:
     t_fault = c.act_async(vesc.unplug)
     # Nothing reaches an unplugged VESC: its firmware timeout releases the motor by itself.
     c.wait(
-        lambda: vesc.timed_out and c.world.speed == 0.0,
+        lambda: vesc.timed_out and vesc.timeouts >= 1 and c.world.speed == 0.0,
         "the fake VESC's command timeout to release the motor",
         EVENT_TIMEOUT_S,
     )
-    assert vesc.timeouts >= 1
     # Meanwhile the supervisor stopped on the missing telemetry.
     c.proc.wait_for_line(r"(disarmed|stopping) \([^)]*vesc_stale", EVENT_TIMEOUT_S, after=mark)
     t_back = c.act_async(vesc.replug)
