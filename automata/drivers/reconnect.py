@@ -45,6 +45,7 @@ async def keep_connected(
 ) -> None:
     """Run ``session`` again and again until cancelled; never raises a device error."""
     backoff = backoff or Backoff()
+    failures_in_a_row = 0
     while True:
         messages_before = health.messages
         try:
@@ -56,6 +57,11 @@ async def keep_connected(
         health.set_connected(False)
         if health.messages > messages_before:
             backoff.reset()  # it streamed: treat the next loss as a fresh one
+            failures_in_a_row = 0
+        failures_in_a_row += 1
         delay = backoff.next_delay()
-        log.warning("%s lost (%s); retrying in %.2f s", health.name, reason, delay)
+        # Said once per outage, not every retry: an absent optional gamepad would otherwise
+        # fill the journal. The health (and the status line) keeps saying it.
+        level = logging.WARNING if failures_in_a_row == 1 else logging.DEBUG
+        log.log(level, "%s lost (%s); retrying in %.2f s", health.name, reason, delay)
         await asyncio.sleep(delay)
