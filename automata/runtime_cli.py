@@ -17,6 +17,7 @@ from automata.runtime import Mode, Runtime, install_event_loop_policy
 log = logging.getLogger(__name__)
 
 EXIT_BAD_CONFIG = 2
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 def configure(parser: argparse.ArgumentParser, name: str) -> None:
@@ -45,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"automata {args.command}: {e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     install_event_loop_policy()
+    # The recorder's thread holds the GIL while it encodes a message (tens of us); with
+    # Python's default 5 ms switch interval the control loop could wait that long for it.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     status = asyncio.run(runtime.run())
     if args.stats_json is not None:
         args.stats_json.write_text(json.dumps(runtime.stats(), indent=2) + "\n", encoding="utf-8")

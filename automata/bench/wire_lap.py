@@ -1,0 +1,112 @@
+"""One lap of the real `automata run` process driving the simulated car over the wire.
+
+What `make bench` shows a newcomer: the terrain simulator behind the fake devices (VN-100
+and VESC on ptys, Hokuyo on TCP, LOC2 poses over UDP), the real process as a child on its
+own clock, and a report of the lap it drove: time, failed turns, cross-track error, and the
+process's own control-loop figures.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from automata.bench.sim_world import SimWorld
+from automata.bench.simulator import Simulator
+from automata.bench.terrain import backyard
+from automata.bench.track import TRACKS_DIR, load_track
+from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.config import load, shipped
+
+# A lap of the backyard track is about 40 m; at the slowest target speed the experiment
+# drives (1.6 m/s) with a few failed turns and restarts that is well under two minutes.
+LAP_TIMEOUT_S = 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class WireLapReport:
+    mode: str
+    target_speed: float
+    completed: bool
+    lap_seconds: float  # simulated time from the first motion to the lap line
+    distance_m: float
+    failures: tuple[tuple[str, str], ...]  # (turn, kind)
+    mean_cross_track_m: float
+    max_cross_track_m: float
+    runtime: dict[str, object]  # the process's --stats-json figures
+    last_status: str
+
+    def text(self) -> str:
+        fails = ", ".join(f"{t} ({k})" for t, k in self.failures) or "none"
+        rt = self.runtime
+        lines = [
+            f"wire-mode lap: automata run ({self.mode}, target {self.target_speed:.1f} m/s) "
+            f"on the mocked car, backyard track",
+            f"  lap {'completed' if self.completed else 'NOT completed'} in "
+            f"{self.lap_seconds:.1f} s over {self.distance_m:.1f} m",
+            f"  failed turns: {fails}",
+            f"  cross-track error: mean {self.mean_cross_track_m:.3f} m, max "
+            f"{self.max_cross_track_m:.3f} m",
+            f"  control loop: {rt.get('steps')} steps, step p50/p99 "
+            f"{_ms(rt.get('step_p50_ms'))}/{_ms(rt.get('step_p99_ms'))} ms, jitter p99 "
+            f"{_ms(rt.get('jitter_p99_ms'))} ms, overruns {rt.get('overruns')}",
+            f"  last status: {self.last_status}",
+        ]
+        return "\n".join(lines)
+
+
+def _ms(v: object) -> str:
+    return f"{v:.2f}" if isinstance(v, float) else "-"
+
+
+def run_wire_lap(
+    *, mode: str, model: Path | None, target_speed: float, seed: int = 0
+) -> WireLapReport:
+    car = load(shipped("bench")).car
+    track = load_track(TRACKS_DIR / "backyard_8turn.yaml")
+    sim = Simulator(track, backyard(seed), seed=seed)
+    world = SimWorld(sim, car)
+    with tempfile.TemporaryDirectory(prefix="automata-wire-lap-") as tmp:
+        directory = Path(tmp)
+        stats_file = directory / "stats.json"
+        bench = WireThread(lambda: Wire(world, directory, car=car, seed=seed))
+        overrides = {"controller.mode": mode, "controller.target_speed": str(target_speed)}
+        if model is not None:
+            overrides["controller.model"] = str(model.resolve())
+        crossings: list[float] = []
+        with bench:
+            overrides |= bench.wire.overrides()
+            with RuntimeProcess("run", overrides, args=("--stats-json", str(stats_file))) as proc:
+                proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
+                start_s = sim.time
+                start_distance = sim.distance
+
+                def lap_done() -> bool:
+                    loc = sim.location
+                    if loc is not None:
+                        crossings.append(abs(loc.offset))
+                    return sim.distance - start_distance >= track.length
+
+                completed = bench.wire.wait_until(lap_done, LAP_TIMEOUT_S)
+                lap_seconds = sim.time - start_s
+                distance = sim.distance - start_distance
+                status = next(
+                    (line for line in reversed(proc.lines) if " | " in line and "run " in line),
+                    "",
+                )
+                proc.terminate()
+        runtime = json.loads(stats_file.read_text()) if stats_file.exists() else {}
+    return WireLapReport(
+        mode=mode,
+        target_speed=target_speed,
+        completed=completed,
+        lap_seconds=lap_seconds,
+        distance_m=distance,
+        failures=tuple((f.turn, f.kind) for f in world.failures),
+        mean_cross_track_m=sum(crossings) / len(crossings) if crossings else float("nan"),
+        max_cross_track_m=max(crossings, default=float("nan")),
+        runtime=runtime,
+        last_status=status.split(": ", 1)[-1],
+    )
