@@ -1,7 +1,7 @@
 """`automata bench ...`: the mocked car's commands (fast mode).
 
     automata bench experiment [--out DIR] [--json] [--laps N] [--quick] [--models DIR]
-    automata bench models --out DIR [--seed S]       collect + train only: the shipped models
+    automata bench models --out DIR [--seed S] [--compare DIR]   collect + train: the models
     automata bench collect --out FILE --minutes M --seed S
     automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
 
@@ -134,6 +134,14 @@ def _configure_models(p: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="keep the recordings here (default: a temporary directory, removed)",
     )
+    p.add_argument(
+        "--compare",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="then check that the weights and the data hash equal those of the models in DIR "
+        "(exit 1 if not)",
+    )
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -156,7 +164,50 @@ def _run_models(args: argparse.Namespace) -> int:
     for kind, rmse in report.validation_rmse.items():
         print(f"  {kind:<17} validation RMSE {json.dumps(rmse)}")
     print(f"wrote {report.models.learned} and {report.models.ablation} (+ .card.md/.card.json)")
-    return 0
+    if args.compare is None:
+        return 0
+    from automata.bench.experiment import Models
+
+    same = True
+    for kind in ("learned", "ablation"):
+        ours, theirs = report.models.for_mode(kind), Models.in_dir(args.compare).for_mode(kind)
+        if ours is None or theirs is None:
+            continue
+        differences = _model_differences(ours, theirs)
+        same = same and not differences
+        print(f"  {kind}: " + ("identical to " + str(theirs) if not differences else ""))
+        for d in differences:
+            print(f"    {d}")
+    return 0 if same else 1
+
+
+def _model_differences(a: Path, b: Path) -> list[str]:
+    """How two exported models differ in weights, graph and data hash (not in their dates)."""
+    import onnx
+    from onnx import numpy_helper
+
+    from automata.control import model_interface as mi
+
+    if not b.is_file():
+        return [f"{b}: no such model"]
+    ma, mb = onnx.load(str(a)), onnx.load(str(b))
+    out = []
+    wa = {t.name: numpy_helper.to_array(t) for t in ma.graph.initializer}
+    wb = {t.name: numpy_helper.to_array(t) for t in mb.graph.initializer}
+    if wa.keys() != wb.keys():
+        out.append(f"weights named differently: {sorted(wa.keys() ^ wb.keys())}")
+    out += [
+        f"weights {k} differ"
+        for k in sorted(wa.keys() & wb.keys())
+        if wa[k].tobytes() != wb[k].tobytes()
+    ]
+    if [n.op_type for n in ma.graph.node] != [n.op_type for n in mb.graph.node]:
+        out.append("graphs differ")
+    meta_a = {p.key: p.value for p in ma.metadata_props}
+    meta_b = {p.key: p.value for p in mb.metadata_props}
+    if meta_a.get(mi.META_DATA_HASH) != meta_b.get(mi.META_DATA_HASH):
+        out.append(f"data hash {meta_a.get(mi.META_DATA_HASH)} != {meta_b.get(mi.META_DATA_HASH)}")
+    return out
 
 
 # --- collect -------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ from automata.bench.report import TrackSummary, speed_key
 from automata.bench.track import Track
 
 COLOURS: Final = {"baseline": "tab:red", "ablation": "tab:orange", "learned": "tab:blue"}
-DPI: Final = 90  # small files: the README commits one
+DPI: Final = 80  # small files: the README commits one
 _CIRCLE_AREA = 40.0  # points^2 per failed lap at a turn (10 failed laps: 0.4 m across)
 _CIRCLE_SPACING_M = 0.35  # the controllers' circles side by side at a turn
 
@@ -99,9 +99,9 @@ def plot_trajectories(
         f"{track.name} at {speed:.1f} m/s: every lap; circles sized by failed laps per turn",
         fontsize=10,
     )
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=4, fontsize=8)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
     return path
 
 

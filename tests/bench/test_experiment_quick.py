@@ -134,3 +134,14 @@ def test_cli_lap_and_collect(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert list(out.parent.iterdir()) == [out]  # no leftovers next to it
     assert main(["bench", "collect", "--out", str(out), "--minutes", "0.1", "--seed", "3"]) == 1
     assert main(["bench", "lap", "--speed", "2.0", "--mode", "learned"]) == 2
+
+
+def test_model_comparison_sees_weights_not_dates(quick: ExperimentResult, tmp_path: Path) -> None:
+    from automata.bench.cli import _model_differences
+
+    learned, ablation = quick.models.learned, quick.models.ablation
+    assert _model_differences(learned, learned) == []
+    assert _model_differences(learned, ablation)  # another network altogether
+    assert _model_differences(learned, tmp_path / "missing.onnx") == [
+        f"{tmp_path / 'missing.onnx'}: no such model"
+    ]
