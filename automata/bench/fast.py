@@ -343,14 +343,13 @@ def run_lap(
     *,
     base: Config | None = None,
     policies: PolicyCache | None = None,
-    on_step: Callable[[Simulator], None] | None = None,
 ) -> LapResult:
     """Drive one lap from rest at the start line; see the module docstring for the schedule."""
     cfg = lap_config(spec, base)
     setup = TRACKS[spec.track]
     track = track_for(setup.route_file, spec.corridor_width)
     terrain = terrain_for(setup.layout, spec.terrain_seed, spec.trial + 1)
-    sim = Simulator(track, terrain, seed=spec.seed, car_config=cfg.car, config=spec.sim, start=None)
+    sim = Simulator(track, terrain, seed=spec.seed, car_config=cfg.car, config=spec.sim)
     controller = make_controller(cfg, route_for(setup.route_file), policies, spec.speed_state)
     before = controller.policy.counters().model
 
@@ -399,8 +398,6 @@ def run_lap(
             if steps % TRACE_EVERY == 0:
                 trace.append((sim.state.x, sim.state.y))
             steps += 1
-            if on_step is not None:
-                on_step(sim)
     model_steps = controller.policy.counters().model - before
     return LapResult(
         track=spec.track,
