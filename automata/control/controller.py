@@ -67,6 +67,10 @@ class Controller:
         self.policy = policy
         self.window = window
         self.supervisor = supervisor
+        # The baseline plans in desired-motion space: its speed profile continues from its
+        # own last u_B, not from the model's corrected command (which already asks for more
+        # than the desired speed on slippery ground and would ratchet the plan upwards).
+        self._desired_speed = 0.0
 
     @classmethod
     def from_config(cls, cfg: Config, route: Route | None = None) -> Controller:
@@ -95,13 +99,17 @@ class Controller:
         if pose is not None:
             progress = self.tracker.update(pose.x, pose.y)
             lost = abs(progress.cross_track) > LOST_CROSS_TRACK_M
+            last = self.supervisor.last_output
+            # Driving: continue the plan; stopped or ramping down: start from what the car does.
+            speed = self._desired_speed if last.autonomous else last.command.speed
             decision = self.baseline.decide(
                 pose,
                 self.tracker.carrot(),
-                speed=self.supervisor.last_output.command.speed,
+                speed=speed,
                 scan=inputs.scan,
                 remaining=self.route.remaining(progress),
             )
+            self._desired_speed = decision.command.speed
             policy_out = self.policy.command(decision.command, self.window, now_ns)
         final = self.supervisor.step(
             SupervisorInputs.from_samples(
@@ -122,6 +130,7 @@ class Controller:
     def restart_lap(self, progress: Progress | None = None) -> None:
         """Forget (or set) the progress: the car was carried somewhere else on the route."""
         self.tracker.reset(progress)
+        self._desired_speed = 0.0
 
 
 def with_target_speed(cfg: Config, speed: float) -> Config:

@@ -107,3 +107,16 @@ def test_a_learned_model_drives_once_the_window_is_full(tmp_path) -> None:
     assert sources[0] == "baseline"  # window not full yet
     assert sources[-1] == "model"
     assert results[-1].final.command.curvature == pytest.approx(0.2, abs=1e-6)
+
+
+def test_the_plan_continues_from_the_desired_speed_not_the_model_correction(tmp_path) -> None:
+    # A model that always asks for more than the plan (as on slippery ground): the plan's
+    # own speed must still stay at the target, not ratchet up from the corrected command.
+    model = write_model(tmp_path / "m.onnx", constant_weights("learned", 2.5, 0.0))
+    cfg = with_target_speed(bench_config(mode="learned", model=model), 1.5)
+    # 2.5 s: the model's straight-ahead command leaves the route at the first turn after that.
+    results, _ = drive(Controller.from_config(cfg), 100)
+    assert all(r.final.state is State.ARMED for r in results)
+    desired = [r.decision.command.speed for r in results if r.decision is not None]
+    assert max(desired) <= 1.5 + 1e-9
+    assert results[-1].final.command.speed == pytest.approx(2.5)
