@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: test bench lint typecheck importlint pytest clean
+.PHONY: test bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -23,7 +23,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/protocol_throughput.py
+	$(BIN)/automata bench wire-lap
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache

@@ -7,7 +7,7 @@
 
 ``automata.cli`` calls ``configure(parser, "bench")`` and then ``run(args)``. Each verb is one
 entry of ``VERBS``: a function adding its arguments and one running it. The wire-mode verb
-(``wire-lap``) goes there too.
+(``wire-lap``, the real process on the fake devices, in ``wire_lap.py``) is one of them.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from automata.config import ConfigError
@@ -317,6 +317,47 @@ def _run_lap(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- wire-lap -----------------------------------------------------------------------------
+
+DEFAULT_WIRE_MODEL = Path("models/backyard_learned.onnx")  # the shipped model, from the repo
+
+
+def _configure_wire_lap(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", choices=("baseline", "ablation", "learned"), default="learned")
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help=f"ONNX model for ablation/learned (default {DEFAULT_WIRE_MODEL} for learned)",
+    )
+    p.add_argument("--speed", type=float, default=2.0, help="target speed, m/s (default 2.0)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+def _run_wire_lap(args: argparse.Namespace) -> int:
+    from automata.bench.experiment import CARROT_DISTANCE
+    from automata.bench.wire_lap import run_wire_lap
+
+    model = args.model
+    if model is None and args.mode == "learned":
+        model = DEFAULT_WIRE_MODEL
+    if args.mode != "baseline" and (model is None or not model.is_file()):
+        return _fail("wire-lap", f"{args.mode} mode needs a model file (--model): {model}", 2)
+    report = run_wire_lap(
+        mode=args.mode,
+        model=model if args.mode != "baseline" else None,
+        target_speed=args.speed,
+        carrot_distance=CARROT_DISTANCE,
+        seed=args.seed,
+    )
+    if args.json:
+        print(json.dumps(asdict(report)))
+    else:
+        print(report.text())
+    return 0 if report.completed else 1
+
+
 VERBS: dict[str, Verb] = {
     "experiment": Verb(
         "the paper's experiment: collect, train, drive 300 + 100 laps, report",
@@ -334,5 +375,9 @@ VERBS: dict[str, Verb] = {
         _run_collect,
     ),
     "lap": Verb("one fast-mode lap with a controller", _configure_lap, _run_lap),
-    # "wire-lap": the wire mode (the real `automata run` on the fake devices) goes here.
+    "wire-lap": Verb(
+        "one lap of the real `automata run` process on the fake devices (what make bench shows)",
+        _configure_wire_lap,
+        _run_wire_lap,
+    ),
 }

@@ -62,7 +62,12 @@ def _ms(v: object) -> str:
 
 
 def run_wire_lap(
-    *, mode: str, model: Path | None, target_speed: float, seed: int = 0
+    *,
+    mode: str,
+    model: Path | None,
+    target_speed: float,
+    carrot_distance: float | None = None,
+    seed: int = 0,
 ) -> WireLapReport:
     car = load(shipped("bench")).car
     track = load_track(TRACKS_DIR / "backyard_8turn.yaml")
@@ -73,6 +78,8 @@ def run_wire_lap(
         stats_file = directory / "stats.json"
         bench = WireThread(lambda: Wire(world, directory, car=car, seed=seed))
         overrides = {"controller.mode": mode, "controller.target_speed": str(target_speed)}
+        if carrot_distance is not None:
+            overrides["controller.carrot_distance"] = str(carrot_distance)
         if model is not None:
             overrides["controller.model"] = str(model.resolve())
         crossings: list[float] = []
