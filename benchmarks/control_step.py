@@ -11,8 +11,9 @@
 - step: tracker update + carrot + baseline + learned IKD policy with a ready IMU window.
 
 The ONNX graph is built by ``tests/control/onnx_models.py`` with the op sequence the torch
-exporter writes for ``automata.learn.nets``; the table adds the same network with the IMU
-standardisation folded into the first layer (not in the JSON).
+exporter writes for ``automata.learn.nets`` (the IMU standardisation folded into the first
+layer, as ``automata.learn.export`` does); the table adds the same network with the
+standardisation as separate ops (not in the JSON), to show what the folding saves.
 
 Figures, not a test: targets on the 2-core dev machine are ONNX p50 <= 20 us, p99 <= 60 us
 and at most half of torch's, full step p99 <= 1 ms. With --json: one JSON object.
@@ -155,12 +156,12 @@ def main() -> None:
     rng = np.random.default_rng(0)
     weights = IkdWeights.random("learned", rng, residual=True)  # as automata.learn trains it
     with tempfile.TemporaryDirectory() as tmp:
-        path = onnx_models.write_model(Path(tmp) / "learned.onnx", weights)
-        model = OnnxIkdModel(path, "learned")
-        folded_path = onnx_models.write_model(
-            Path(tmp) / "folded.onnx", weights, fold_imu_normalisation=True
+        path = onnx_models.write_model(
+            Path(tmp) / "learned.onnx", weights, fold_imu_normalisation=True
         )
-        folded = OnnxIkdModel(folded_path, "learned")
+        model = OnnxIkdModel(path, "learned")
+        unfolded_path = onnx_models.write_model(Path(tmp) / "unfolded.onnx", weights)
+        unfolded = OnnxIkdModel(unfolded_path, "learned")
         window = ImuWindow(max_age_s=0.020)
         t_ns = 0
         for _ in range(IMU_WINDOW):
@@ -200,7 +201,7 @@ def main() -> None:
         for name, fn, n in (
             ("baseline", run_baseline, n_slow),
             ("onnx", lambda _: model.infer(2.0, 0.5, imu), n_fast),
-            ("onnx_folded", lambda _: folded.infer(2.0, 0.5, imu), n_fast),
+            ("onnx_unfolded", lambda _: unfolded.infer(2.0, 0.5, imu), n_fast),
             ("torch", torch_call, n_slow),
             ("numpy", lambda _: forward(weights, desired_np, imu[None]), n_slow),
             ("step", full_step, n_slow),
@@ -216,7 +217,7 @@ def main() -> None:
     targets = {
         "baseline": "",
         "onnx": "p50 <= 20, p99 <= 60, <= torch / 2",
-        "onnx_folded": "(IMU standardisation folded into layer 1)",
+        "onnx_unfolded": "(IMU standardisation as separate ops)",
         "torch": "",
         "numpy": "",
         "step": "p99 <= 1000",

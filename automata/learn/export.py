@@ -30,6 +30,7 @@ from torch import nn
 from automata.control import model_interface as mi
 from automata.learn.errors import ExportError, ParityError
 from automata.learn.evaluate import session_options
+from automata.learn.nets import FoldedLearnedIKD, LearnedIKD
 from automata.learn.train import predict
 
 OPSET: Final = 18
@@ -187,7 +188,9 @@ def export(
     desired = np.ascontiguousarray(desired, dtype=np.float32)
     reference = predict(model, imu, desired)
 
-    data = _finish(_to_onnx(model, kind, imu_window, dynamic=False), meta, path)
+    # The car runs the folded graph; parity is checked against the model as trained.
+    graph = FoldedLearnedIKD(model).eval() if isinstance(model, LearnedIKD) else model
+    data = _finish(_to_onnx(graph, kind, imu_window, dynamic=False), meta, path)
     got = _parity_batch1(data, kind, imu, desired)
     parity = float(np.max(np.abs(got - reference)))
     if not parity <= PARITY_TOLERANCE:
@@ -198,7 +201,7 @@ def export(
     dyn_data = None
     dyn_parity = None
     if dynamic_batch:
-        dyn_data = _finish(_to_onnx(model, kind, imu_window, dynamic=True), meta, path)
+        dyn_data = _finish(_to_onnx(graph, kind, imu_window, dynamic=True), meta, path)
         s = ort.InferenceSession(dyn_data, session_options(), providers=["CPUExecutionProvider"])
         dyn_parity = float(np.max(np.abs(_run(s, kind, imu, desired) - reference)))
         if not dyn_parity <= PARITY_TOLERANCE:

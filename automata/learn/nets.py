@@ -133,6 +133,43 @@ class LearnedIKD(_Scaled):
         return out
 
 
+class FoldedLearnedIKD(nn.Module):
+    """``LearnedIKD`` as the car runs it: the IMU standardisation folded into the first layer.
+
+    (x - mean) / std followed by W x + b equals (W / std) x + (b - W (mean / std)), so the
+    exported graph skips a subtract and a divide over all 600 inputs every step (about a fifth
+    of the inference time on the Jetson-class CPU). Same function to float rounding; the
+    export's parity check against the unfolded model guards it.
+    """
+
+    def __init__(self, model: LearnedIKD) -> None:
+        super().__init__()
+        first = model.encoder[0]
+        if not isinstance(first, nn.Linear):
+            raise TypeError("the encoder must start with a Linear layer")
+        self.imu_window = model.imu_window
+        self.kind: ModelKind = "learned"
+        with torch.no_grad():
+            mean = model.imu_mean.double().repeat(model.imu_window)  # [600], channel fastest
+            std = model.imu_std.double().repeat(model.imu_window)
+            weight = first.weight.double() / std
+            bias = first.bias.double() - (first.weight.double() * (mean / std)).sum(dim=1)
+        self.first = nn.Linear(first.in_features, first.out_features)
+        with torch.no_grad():
+            self.first.weight.copy_(weight.float())
+            self.first.bias.copy_(bias.float())
+        self.rest = model.encoder[1:]
+        self.head = model.head
+        self.scaling = model  # desired standardisation and output scaling (buffers only)
+
+    def forward(self, imu: Tensor, desired: Tensor) -> Tensor:
+        x = imu.reshape(imu.shape[0], self.imu_window * 6)
+        embedding = self.rest(self.first(x))
+        out = self.head(torch.cat([embedding, self.scaling._desired(desired)], dim=1))
+        command: Tensor = self.scaling._command(desired, out)
+        return command
+
+
 class AblationIKD(_Scaled):
     """f_A(desired [B, 2]) -> command [B, 2]: the same recipe without the IMU."""
 

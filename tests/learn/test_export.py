@@ -171,3 +171,21 @@ def test_a_model_with_wrong_metadata_is_refused(
     (tmp_path / "junk.onnx").write_bytes(b"junk")
     with pytest.raises(ModelError, match="cannot load"):
         load_model(tmp_path / "junk.onnx")
+
+
+def test_the_imu_standardisation_is_folded_into_the_first_layer(
+    exported: dict[str, tuple[torch.nn.Module, ExportReport]],
+) -> None:
+    # The car's graph takes the raw IMU straight into the first matrix product: no
+    # subtract/divide pass over the 600 inputs (the parity test above holds it to 1e-5).
+    _, report = exported["learned"]
+    graph = onnx.load(str(report.path)).graph
+    frontier = {mi.INPUT_IMU}
+    ops_before_first_product = []
+    for node in graph.node:  # topologically sorted
+        if frontier.intersection(node.input):
+            if node.op_type in ("MatMul", "Gemm"):
+                break
+            ops_before_first_product.append(node.op_type)
+            frontier.update(node.output)
+    assert set(ops_before_first_product) <= {"Reshape", "Flatten", "Cast"}
