@@ -79,11 +79,6 @@ def _configure_experiment(p: argparse.ArgumentParser) -> None:
         help="drive these models (DIR/backyard_{learned,ablation}.onnx): no collection, no "
         "training",
     )
-    p.add_argument(
-        "--as-shipped",
-        action="store_true",
-        help="drive Controller.step without the fast-mode speed-state workaround",
-    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -97,8 +92,6 @@ def _run_experiment(args: argparse.Namespace) -> int:
             cfg = replace(cfg, laps=args.laps)
         if args.workers is not None:
             cfg = replace(cfg, workers=args.workers)
-        if args.as_shipped:
-            cfg = replace(cfg, speed_state="final")
     except ValueError as e:
         return _fail("experiment", str(e), 2)
     models = Models.in_dir(args.models) if args.models is not None else None

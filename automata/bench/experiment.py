@@ -35,7 +35,7 @@ import yaml
 from tqdm import tqdm
 
 from automata.bench import fast
-from automata.bench.fast import CollectionResult, LapResult, LapSpec, SpeedState
+from automata.bench.fast import CollectionResult, LapResult, LapSpec
 from automata.bench.report import (
     TrackSummary,
     format_markdown,
@@ -86,7 +86,6 @@ class ExperimentConfig:
     indoor_modes: tuple[Mode, ...] = ("baseline", "learned")
     corridor_width: float = CORRIDOR_WIDTH
     carrot_distance: float = CARROT_DISTANCE
-    speed_state: SpeedState = "desired"
     workers: int = 2
 
     def __post_init__(self) -> None:
@@ -187,7 +186,6 @@ def lap_specs(cfg: ExperimentConfig, models: Models) -> dict[str, list[LapSpec]]
                             model=models.for_mode(mode),
                             corridor_width=cfg.corridor_width,
                             carrot_distance=cfg.carrot_distance,
-                            speed_state=cfg.speed_state,
                         )
                     )
         out[track] = specs

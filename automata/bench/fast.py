@@ -1,8 +1,9 @@
 """Fast mode: the runtime's control step drives the simulator on its virtual clock, in-process.
 
-``run_lap`` drives one lap of a track with the very ``Controller.step`` the runtime calls (route,
-baseline, IKD policy, supervisor) and ``run_collection`` drives the paper's random data
-collection with the runtime's ``CollectStep``, recorded with the runtime's ``RecordingWriter``.
+``run_lap`` drives one lap of a track with the controller the runtime builds (a fresh
+``Controller.from_config`` per lap) and its very ``Controller.step`` (route, baseline, IKD
+policy, supervisor); ``run_collection`` drives the paper's random data collection with the
+runtime's ``CollectStep``, recorded with the runtime's ``RecordingWriter``.
 Nothing waits for a wall clock: the simulator is stepped from one sensor or control instant to
 the next, so a run is deterministic for its seed and many times faster than real time.
 
@@ -12,23 +13,13 @@ configured poll rate (50 Hz), the control step at ``controller.rate_hz`` (40 Hz)
 command goes to ``Simulator.step`` at every instant, as the VESC driver resends it. A failure
 (wall touched, or stuck) makes the simulator put the car back after the blamed turn; the
 controller's tracker is then told (``Controller.restart_lap``) to find the car afresh.
-
-One workaround, on by default (``LapSpec.speed_state="desired"``): ``Controller.step`` gives the
-baseline the supervisor's last *final* command as the current speed. With an IKD model in the
-loop that final command already carries the model's correction, so the baseline's 1-D speed
-profile integrates the correction step after step and the speed runs away to the car's limit
-whatever the target (a learned model asking for +0.2 m/s on grass drove the 1.6 m/s laps at
-3 m/s). ``DesiredSpeedSupervisor`` is the real supervisor, step for step, except that while
-autonomous its ``last_output`` reports the speed of the previous u_B (the desired motion, which
-``Controller.step`` passes it as the fallback), which is what the baseline's speed profile
-needs. ``speed_state="final"`` drives the controller exactly as shipped.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Final, Literal
@@ -41,22 +32,12 @@ from automata.bench.failures import Failure
 from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import BACKYARD, INDOOR, Terrain, TerrainLayout
 from automata.bench.track import TRACKS_DIR, Track, load_track
-from automata.config import CarConfig, Config, SupervisorConfig
+from automata.config import Config
 from automata.control.controller import Controller, StepInputs, with_target_speed
-from automata.control.ikd import IkdPolicy, Mode
-from automata.control.imu_window import ImuWindow
-from automata.control.supervisor import (
-    ALL_INPUTS,
-    Input,
-    Supervisor,
-    SupervisorInputs,
-    SupervisorOutput,
-    monitored_inputs,
-)
+from automata.control.ikd import Mode
 from automata.control.teleop import CollectStep
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
-from automata.planning.baseline import Baseline
-from automata.planning.route import Route, Tracker, load_route
+from automata.planning.route import Route, load_route
 from automata.record import schema
 from automata.record.writer import RecordingWriter
 
@@ -192,60 +173,6 @@ class Schedule:
             tick = nxt
 
 
-class DesiredSpeedSupervisor(Supervisor):
-    """The supervisor, with the baseline's speed state taken from u_B (module docstring)."""
-
-    def __init__(
-        self, config: SupervisorConfig, car: CarConfig, monitored: Iterable[Input] = ALL_INPUTS
-    ) -> None:
-        super().__init__(config, car, monitored)
-        self._desired_speed: float | None = None
-
-    @property
-    def last_output(self) -> SupervisorOutput:
-        last = super().last_output
-        if self._desired_speed is None or not last.autonomous:
-            return last
-        return replace(last, command=Command(self._desired_speed, last.command.curvature))
-
-    def step(
-        self,
-        inputs: SupervisorInputs,
-        proposed: Command | None,
-        now_ns: int,
-        fallback: Command | None = None,
-    ) -> SupervisorOutput:
-        out = super().step(inputs, proposed, now_ns, fallback)
-        self._desired_speed = None
-        if fallback is not None and math.isfinite(fallback.speed):
-            lo, hi = self.speed_range  # u_B within the limit the supervisor puts on any command
-            self._desired_speed = min(max(fallback.speed, lo), hi)
-        return out
-
-
-class PolicyCache:
-    """IKD policies by (mode, model file): onnxruntime sessions are loaded once per process.
-
-    A policy holds no per-run state besides its counters, which ``run_lap`` reads as
-    differences, so the laps a process drives share one session per model.
-    """
-
-    def __init__(self) -> None:
-        self._policies: dict[tuple[str, str, int, int], IkdPolicy] = {}
-
-    def get(self, cfg: Config) -> IkdPolicy:
-        c = cfg.controller
-        stamp = (0, 0)
-        if c.model is not None:
-            st = c.model.stat()  # a model rewritten in place (retrained) is loaded afresh
-            stamp = (st.st_mtime_ns, st.st_size)
-        key = (c.mode, str(c.model), *stamp)
-        if key not in self._policies:
-            self._policies[key] = IkdPolicy.from_config(c, cfg.car, cfg.imu)
-        return self._policies[key]
-
-
-_DEFAULT_POLICIES = PolicyCache()
 _ROUTES: dict[Path, Route] = {}
 _TRACKS: dict[tuple[Path, float], Track] = {}
 _TERRAINS: dict[tuple[TerrainLayout, int, int], Terrain] = {}
@@ -267,9 +194,6 @@ def track_for(path: Path, corridor_width: float) -> Track:
     return _TRACKS[key]
 
 
-SpeedState = Literal["desired", "final"]
-
-
 def terrain_for(layout: TerrainLayout, seed: int, lap: int) -> Terrain:
     """A terrain with one lap's jitter, rasterised once per process (the settings of an
     experiment drive the same laps' terrains)."""
@@ -279,29 +203,6 @@ def terrain_for(layout: TerrainLayout, seed: int, lap: int) -> Terrain:
             _TERRAINS.clear()
         _TERRAINS[key] = Terrain.generate(layout, seed, lap)
     return _TERRAINS[key]
-
-
-def make_controller(
-    cfg: Config,
-    route: Route,
-    policies: PolicyCache | None = None,
-    speed_state: SpeedState = "desired",
-) -> Controller:
-    """A fresh controller as ``Controller.from_config`` builds it, sharing a cached policy;
-    ``speed_state`` "desired" puts in the ``DesiredSpeedSupervisor`` workaround."""
-    supervisor_type = DesiredSpeedSupervisor if speed_state == "desired" else Supervisor
-    return Controller(
-        route=route,
-        tracker=Tracker(
-            route,
-            search_window=cfg.route.search_window,
-            carrot_distance=cfg.controller.carrot_distance,
-        ),
-        baseline=Baseline(cfg.car, cfg.controller, mount_x=cfg.lidar.mount_x),
-        policy=(policies or _DEFAULT_POLICIES).get(cfg),
-        window=ImuWindow.from_config(cfg.imu, cfg.supervisor),
-        supervisor=supervisor_type(cfg.supervisor, cfg.car, monitored=monitored_inputs(cfg, "run")),
-    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -323,7 +224,6 @@ class LapSpec:
     model: Path | None = None
     corridor_width: float = 1.0
     carrot_distance: float | None = None  # None: the bench config's
-    speed_state: SpeedState = "desired"  # see the module docstring
     sim: SimConfig = field(default_factory=SimConfig)
 
 
@@ -342,7 +242,6 @@ def run_lap(
     spec: LapSpec,
     *,
     base: Config | None = None,
-    policies: PolicyCache | None = None,
 ) -> LapResult:
     """Drive one lap from rest at the start line; see the module docstring for the schedule."""
     cfg = lap_config(spec, base)
@@ -350,7 +249,7 @@ def run_lap(
     track = track_for(setup.route_file, spec.corridor_width)
     terrain = terrain_for(setup.layout, spec.terrain_seed, spec.trial + 1)
     sim = Simulator(track, terrain, seed=spec.seed, car_config=cfg.car, config=spec.sim)
-    controller = make_controller(cfg, route_for(setup.route_file), policies, spec.speed_state)
+    controller = Controller.from_config(cfg, route_for(setup.route_file))
     before = controller.policy.counters().model
 
     schedule = Schedule.of(cfg, spec.sim)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,22 +11,25 @@ import pytest
 from automata.bench.failures import nearest_turn_along
 from automata.bench.fast import (
     TRACKS,
-    DesiredSpeedSupervisor,
     FastModeError,
     LapResult,
     LapSpec,
     Schedule,
     TrackName,
     bench_config,
+    lap_config,
     run_lap,
     track_for,
 )
 from automata.bench.report import summarise
 from automata.bench.simulator import SimConfig
-from automata.control.supervisor import Supervisor, SupervisorInputs
-from automata.messages import Command
+from automata.config import Config
+from automata.control.controller import Controller
+from automata.control.supervisor import Supervisor
+from automata.planning.route import Route
 
 CARROT = 1.3  # the experiment's planner setting
+ABLATION = Path(__file__).resolve().parents[2] / "models" / "backyard_ablation.onnx"
 
 
 def _lap(speed: float, seed: int, trial: int = 0, track: TrackName = "backyard") -> LapSpec:
@@ -115,20 +118,28 @@ def test_indoor_lap_runs_on_its_own_route() -> None:
     assert float(np.nanmax(r.trace[:, 0])) > 8.0  # it drove to the hairpin at x ~ 9 m
 
 
-def test_desired_speed_supervisor_steps_as_the_supervisor_and_reports_u_b() -> None:
-    cfg = bench_config()
-    plain = Supervisor(cfg.supervisor, cfg.car)
-    patched = DesiredSpeedSupervisor(cfg.supervisor, cfg.car)
-    for k in range(1, 60):
-        now = k * 25_000_000
-        inputs = SupervisorInputs(imu_t_ns=now, pose_t_ns=now, scan_t_ns=now, odometry_t_ns=now)
-        u_b = Command(min(2.0, 0.1 * k), 0.3)
-        u = Command(u_b.speed + 0.25, 0.4)  # a model asking for more than u_B
-        a = plain.step(inputs, u, now, fallback=u_b)
-        b = patched.step(inputs, u, now, fallback=u_b)
-        assert a == b  # the command to the VESC is the supervisor's own
-        assert plain.last_output.command.speed == a.command.speed
-        if b.autonomous:
-            assert patched.last_output.command.speed == pytest.approx(u_b.speed)
-            assert patched.last_output.command.curvature == b.command.curvature
-    assert math.isclose(plain.last_output.command.speed, 2.25)
+def test_lap_drives_the_runtimes_controller_at_its_target_speed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    built: list[tuple[Config, Controller]] = []
+    from_config = Controller.from_config
+
+    def spy(cfg: Config, route: Route | None = None) -> Controller:
+        controller = from_config(cfg, route)
+        built.append((cfg, controller))
+        return controller
+
+    monkeypatch.setattr(Controller, "from_config", spy)
+    spec = LapSpec("backyard", "ablation", 1.6, 0, 11, model=ABLATION, carrot_distance=CARROT)
+    r = run_lap(spec)
+    assert len(built) == 1  # one controller per lap, built as the runtime builds it
+    cfg, controller = built[0]
+    assert cfg == lap_config(spec)
+    assert type(controller.supervisor) is Supervisor
+    assert r.model_share > 0.9
+    # The model asks for more than u_B on draggy ground; the plan must still hold the target
+    # rather than ratchet up from the corrected command (which drove this lap at ~2.6 m/s).
+    assert r.completed
+    assert r.failures == ()
+    length = track_for(TRACKS["backyard"].route_file, 1.0).length
+    assert r.sim_seconds > 0.95 * length / 1.6
