@@ -167,12 +167,11 @@ class Runtime:
                 "*** supervisor.require_deadman is false: the car drives with nobody "
                 "holding the deadman. BENCH ONLY. ***"
             )
+        # The VESC's task too: its run() returns once stop() has braked it at shutdown.
         drivers = [
             asyncio.create_task(self._keep_driver(name, driver), name=f"driver-{name}")
             for name, driver in self.devices.items()
-            if name != "vesc"
         ]
-        vesc_task = asyncio.create_task(self.devices.vesc.run(), name="driver-vesc")
         control = asyncio.create_task(self._control_loop(), name="control")
         status = asyncio.create_task(self._status_loop(), name="status")
         watchdog = asyncio.create_task(self._watchdog_loop(), name="watchdog")
@@ -195,7 +194,6 @@ class Runtime:
             for t in (control, status, watchdog, shutdown):
                 t.cancel()
             await self.devices.vesc.stop()  # brake, then silence: the firmware releases
-            vesc_task.cancel()
             for t in drivers:
                 t.cancel()
             await asyncio.gather(
@@ -203,7 +201,6 @@ class Runtime:
                 status,
                 watchdog,
                 shutdown,
-                vesc_task,
                 *drivers,
                 return_exceptions=True,
             )
