@@ -34,6 +34,7 @@ from automata.control.controller import Controller, StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.drivers.car_devices import CarDevices
 from automata.record import schema
+from automata.record.steps import record_step
 from automata.record.writer import RecordingWriter
 from automata.sdnotify import Notifier
 
@@ -274,26 +275,8 @@ class Runtime:
         self.counters.last_step_ns = now_ns
         self.counters.last_result = result
         if self.recorder is not None:
-            self._record_step(self.recorder, result, now_ns)
+            record_step(self.recorder, result, now_ns)
         return result
-
-    def _record_step(self, rec: RecordingWriter, result: StepResult, now_ns: int) -> None:
-        if result.decision is not None:
-            rec.put(schema.TOPIC_COMMAND_BASELINE, now_ns, result.decision.command)
-        rec.put(schema.TOPIC_COMMAND_FINAL, now_ns, result.final.command)
-        final = result.final
-        rec.put(
-            schema.TOPIC_SUPERVISOR,
-            now_ns,
-            {
-                "state": final.state.value,
-                "reasons": [r.value for r in final.reasons],
-                "limits": [lim.value for lim in final.limits],
-                "autonomous": final.autonomous,
-                "source": None if result.policy is None else result.policy.source,
-                "fallback": None if result.policy is None else result.policy.fallback,
-            },
-        )
 
     def _toggle_stall(self) -> None:
         if self._unstalled.is_set():

@@ -39,6 +39,7 @@ from automata.control.teleop import CollectStep
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
 from automata.planning.route import Route, load_route
 from automata.record import schema
+from automata.record.steps import record_step
 from automata.record.writer import RecordingWriter
 
 SCAN_HZ: Final = 40  # the UST-10LX sweeps at 40 Hz
@@ -389,20 +390,7 @@ def run_collection(
             if due_control:
                 result = step_fn.step(StepInputs(imu=imu, odometry=odom), now)
                 command = result.final.command
-                writer.put(schema.TOPIC_COMMAND_FINAL, now, command)
-                final = result.final
-                writer.put(
-                    schema.TOPIC_SUPERVISOR,
-                    now,
-                    {
-                        "state": final.state.value,
-                        "reasons": [r.value for r in final.reasons],
-                        "limits": [lim.value for lim in final.limits],
-                        "autonomous": final.autonomous,
-                        "source": "random",
-                        "fallback": None,
-                    },
-                )
+                record_step(writer, result, now)
                 commands += 1
                 stats = writer.stats
                 if stats.enqueued - stats.written - stats.invalid > _RECORD_BACKLOG:

@@ -15,6 +15,7 @@ import onnxruntime as ort
 from onnxruntime.capi import onnxruntime_pybind11_state as ort_state
 
 from automata.control import model_interface as mi
+from automata.control.ikd import session_options
 from automata.learn.errors import ModelError
 from automata.learn.metrics import IDEAL, Rmse, rmse
 
@@ -26,15 +27,6 @@ _ORT_ERRORS = (
     ort_state.InvalidProtobuf,
     ort_state.NoSuchFile,
 )
-
-
-def session_options() -> ort.SessionOptions:
-    """One intra-op thread: batch-1 graphs this small lose more to thread hand-offs than
-    they gain, and a spinning pool fights every other process for the cores."""
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    opts.inter_op_num_threads = 1
-    return opts
 
 
 @dataclass(frozen=True)

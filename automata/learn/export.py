@@ -28,8 +28,8 @@ import torch
 from torch import nn
 
 from automata.control import model_interface as mi
+from automata.control.ikd import session_options
 from automata.learn.errors import ExportError, ParityError
-from automata.learn.evaluate import session_options
 from automata.learn.nets import FoldedLearnedIKD, LearnedIKD
 from automata.learn.train import predict
 
