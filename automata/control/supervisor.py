@@ -306,7 +306,9 @@ class Supervisor:
             self._estop = True
             self._estop_release_ready = False
         elif self._estop:
-            if not deadman:
+            # Only a gamepad that is there can let go: a lost one reads all-released (no
+            # buttons), and its replug would otherwise count as a fresh deadman press.
+            if not deadman and js is not None and js.buttons:
                 self._estop_release_ready = True  # e-stop and deadman both released
             elif self._estop_release_ready:
                 self.reset()  # a fresh deadman press after the release

@@ -28,7 +28,9 @@ STEP_ACCEL = CAR.max_accel * PERIOD / 1e9  # m/s gained per 40 Hz step at max ac
 
 
 def joystick(deadman: bool = True, estop: bool = False) -> JoystickState:
-    return JoystickState(t_host_ns=0, axes=(), buttons=(), deadman=deadman, estop=estop)
+    # A connected F710 reports its 11 buttons; only a lost gamepad reads as no buttons.
+    buttons = (False,) * 11
+    return JoystickState(t_host_ns=0, axes=(), buttons=buttons, deadman=deadman, estop=estop)
 
 
 def fresh(now: int, **changes: object) -> SupervisorInputs:
@@ -459,3 +461,14 @@ def test_monitored_inputs_by_mode_and_required_devices() -> None:
     no_lidar = config.from_dict({"lidar": {"required": False}, "imu": {"required": False}})
     assert monitored_inputs(no_lidar, "run") == {Input.LOCALIZATION, Input.VESC}
     assert monitored_inputs(no_lidar, "collect") == {Input.VESC}
+
+
+def test_unplugging_and_replugging_the_gamepad_does_not_release_the_estop() -> None:
+    sup = make()
+    sup.step(fresh(0, joystick=joystick(estop=True)), None, 0)
+    # Lost: the driver publishes an all-released state with no buttons at all.
+    sup.step(fresh(1, joystick=JoystickState(1, (), ())), None, 1)
+    # Replugged with the deadman held (the kernel's initial state): still latched.
+    out = sup.step(fresh(2, joystick=joystick(deadman=True)), Command(1.0, 0.0), 2)
+    assert out.state is State.ESTOP
+    assert sup.estop_latched
