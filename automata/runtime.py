@@ -16,7 +16,6 @@ motor, flush the recording, exit 0.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import os
@@ -34,6 +33,7 @@ from automata.control.controller import Controller, StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.drivers.car_devices import CarDevices
 from automata.record import schema
+from automata.record.errors import RecordError
 from automata.record.steps import record_step
 from automata.record.writer import RecordingWriter
 from automata.sdnotify import Notifier
@@ -177,20 +177,28 @@ class Runtime:
         status = asyncio.create_task(self._status_loop(), name="status")
         watchdog = asyncio.create_task(self._watchdog_loop(), name="watchdog")
         shutdown = asyncio.create_task(self._shutdown.wait(), name="shutdown-wait")
+        for helper in (status, watchdog):
+            helper.add_done_callback(_report_failure)
         status_code = 0
         try:
             await asyncio.wait({control, shutdown}, return_when=asyncio.FIRST_COMPLETED)
-            if control.done():
+            if not control.done():
+                self.notifier.stopping("stopping: signal")
+                # The loop steps on with shutdown set: the supervisor ramps to zero.
+                # asyncio.wait, not wait_for (which can lose a cancel on 3.10/3.11), and
+                # watching the loop itself: a failure during the ramp must not go unseen.
+                ramp = asyncio.ensure_future(self._stopped_moving())
+                await asyncio.wait(
+                    {control, ramp},
+                    timeout=SHUTDOWN_RAMP_TIMEOUT_S,
+                    return_when=asyncio.FIRST_COMPLETED,
+                )
+                ramp.cancel()
+            if control.done() and not control.cancelled() and control.exception() is not None:
                 exc = control.exception()
                 log.critical("control loop failed: %r; braking and exiting", exc, exc_info=exc)
+                self.notifier.stopping("stopping: control loop failed")
                 status_code = 1
-            self.notifier.stopping(
-                "stopping: " + ("control loop failed" if status_code else "signal")
-            )
-            if not control.done():
-                # The loop steps on with shutdown set: the supervisor ramps to zero.
-                with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(self._stopped_moving(), SHUTDOWN_RAMP_TIMEOUT_S)
         finally:
             for t in (control, status, watchdog, shutdown):
                 t.cancel()
@@ -205,11 +213,17 @@ class Runtime:
                 *drivers,
                 return_exceptions=True,
             )
-            if self.recorder is not None:
-                await asyncio.to_thread(self.recorder.close)
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                 loop.remove_signal_handler(sig)
-            log.info("stopped (exit %d)", status_code)
+            try:
+                if self.recorder is not None:
+                    await asyncio.to_thread(self.recorder.close)
+            except RecordError as e:
+                log.error("the recording could not be finished: %s", e)
+                status_code = 1
+            finally:
+                self.notifier.close()
+                log.info("stopped (exit %d)", status_code)
         return status_code
 
     async def _stopped_moving(self) -> None:
@@ -369,6 +383,12 @@ class Runtime:
             await asyncio.sleep(interval)
             if self.loop_healthy(self.clock()):
                 self.notifier.watchdog()
+
+
+def _report_failure(task: asyncio.Task[None]) -> None:
+    """A status or watchdog task that died on a bug says so (the watchdog then lapses)."""
+    if not task.cancelled() and task.exception() is not None:
+        log.error("task %s failed", task.get_name(), exc_info=task.exception())
 
 
 def _recording_listener(writer: RecordingWriter, topic: str) -> Callable[[Any], None]:

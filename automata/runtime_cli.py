@@ -12,6 +12,7 @@ from pathlib import Path
 from automata import config as config_mod
 from automata.control.ikd import IkdError
 from automata.planning.route import RouteError
+from automata.record.errors import RecordError
 from automata.runtime import Mode, Runtime, install_event_loop_policy
 
 log = logging.getLogger(__name__)
@@ -42,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
             config_mod.locate(args.config), config_mod.overrides_from(args.overrides)
         )
         runtime = Runtime(cfg, mode, seed=getattr(args, "seed", None))
-    except (config_mod.ConfigError, RouteError, IkdError) as e:
+    except (config_mod.ConfigError, RouteError, IkdError, RecordError) as e:
         print(f"automata {args.command}: {e}", file=sys.stderr)
         return EXIT_BAD_CONFIG
     install_event_loop_policy()

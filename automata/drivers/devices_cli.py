@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import sys
 import time
@@ -90,9 +89,9 @@ async def probe(cfg: config_mod.Config, seconds: float) -> list[DeviceReport]:
     finally:
         for t in tasks:
             t.cancel()
-        for t in tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await t
+        # gather, not a suppress(CancelledError) per task: that would also swallow a cancel
+        # of the probe itself, and one driver's bug would leave the others unawaited.
+        await asyncio.gather(*tasks, return_exceptions=True)
 
 
 def _line(r: DeviceReport) -> str:
