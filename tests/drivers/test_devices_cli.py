@@ -18,7 +18,7 @@ from automata.bench.wire import Wire, WireThread
 
 # Long enough for the IMU's configuration handshake and a few scans; the default (3 s) also
 # leaves room for reconnect backoff, which these healthy fakes do not need.
-PROBE_SECONDS = "1.5"
+PROBE_SECONDS = "3"  # the default: room for the IMU handshake before the rate window
 DEVICES = ("imu", "vesc", "lidar", "localization", "joystick")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import time
 import contextlib
 import itertools
 import math
@@ -157,12 +158,14 @@ async def test_commands_stream_steadily_at_the_command_rate(tmp_path) -> None:
         async with running(driver), commanding(driver, 1.0, 0.0):
             await fake.wait_until(lambda: fake.rpm is not None)
             start = len(fake.received)
+            t0 = time.monotonic()
             await asyncio.sleep(0.5)
             window = list(fake.received)[start:]
+            elapsed = time.monotonic() - t0  # a loaded loop oversleeps: judge the real span
         rpm = [r for r in window if isinstance(r.message, vesc.SetRpm)]
         servo = [r for r in window if isinstance(r.message, vesc.SetServoPos)]
         # 50 Hz for 0.5 s is 25; at least 20 Hz (10) however loaded the machine, at most ~50 Hz.
-        assert 10 <= len(rpm) <= 40
+        assert 10 <= len(rpm) <= 80 * elapsed
         assert abs(len(servo) - len(rpm)) <= 1
         assert {r.message for r in rpm} == {vesc.SetRpm(5536)}
         assert {r.message for r in servo} == {vesc.SetServoPos(0.5)}
@@ -177,8 +180,10 @@ async def test_odometry_streams_at_the_poll_rate(tmp_path) -> None:
         async with running(driver):
             await odometry(driver)
             driver.topic.add_listener(got.append)
+            t0 = time.monotonic()
             await asyncio.sleep(0.5)
-        assert 10 <= len(got) <= 40  # 50 Hz for 0.5 s is 25
+            elapsed = time.monotonic() - t0
+        assert 10 <= len(got) <= 80 * elapsed  # 50 Hz for 0.5 s is 25
         assert all(o.speed == 1.0 and o.v_in == 11.1 for o in got)
         stamps = [o.t_host_ns for o in got]
         assert stamps == sorted(stamps)
