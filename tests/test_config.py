@@ -77,10 +77,13 @@ def test_real_car_config_states_every_key() -> None:
 
 
 def test_every_line_with_a_key_in_the_real_car_config_has_a_comment() -> None:
+    checked = 0
     for line in config.shipped("ut_automata").read_text(encoding="utf-8").splitlines():
         stripped = line.strip()
         if stripped and not stripped.startswith("#") and line.startswith("  "):
             assert "#" in line, f"uncommented key: {line!r}"
+            checked += 1
+    assert checked > 30  # the file's keys were seen, not skipped
 
 
 def test_bench_config_disables_the_deadman_and_uses_loopback() -> None:

@@ -12,7 +12,7 @@ import pytest
 
 from automata.config import Config, load, shipped
 from automata.control.controller import Controller, StepInputs, with_target_speed
-from automata.control.supervisor import State
+from automata.control.supervisor import Reason, State
 from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -82,6 +82,7 @@ def test_no_deadman_no_motion() -> None:
 def test_far_off_the_route_is_lost_and_stops() -> None:
     results, _ = drive(Controller.from_config(bench_config()), 20, x=3.0, y=-3.0)
     assert all(r.final.command.speed == 0.0 for r in results)
+    assert all(Reason.LOCALIZATION_LOST in r.final.reasons for r in results)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf])

@@ -241,6 +241,7 @@ async def test_unplug_then_replug_recovers_and_reconfigures(tmp_path: Path) -> N
         await until(lambda: driver.health.error_kinds["LinkLost"] >= 1)
         assert not driver.health.connected
         await until(lambda: driver.health.error_kinds["DeviceNotFound"] >= 1)  # still gone
+        replugging = time.monotonic_ns()
         await fake.replug()  # boots again with factory defaults: VNYMR, no binary output
         replugged = time.monotonic_ns()
         fresh = await take(driver, 5, lambda s: s.t_host_ns > replugged)
@@ -251,7 +252,10 @@ async def test_unplug_then_replug_recovers_and_reconfigures(tmp_path: Path) -> N
         assert driver.health.connected
         assert driver.health.reconnects >= 1
         # The sensor clock restarted with the boot (the driver does not mind).
-        assert (fresh[0].t_sensor_ns or 0) < fake.sensor_time_ns(time.monotonic_ns())
+        # TimeStartup counts from the new boot, so it is no more than the time since the
+        # replug began (the first boot's clock would be ahead by the whole first session).
+        assert fresh[0].t_sensor_ns is not None
+        assert fresh[0].t_sensor_ns <= time.monotonic_ns() - replugging
         assert fresh[0].t_host_ns > before[-1].t_host_ns
 
 

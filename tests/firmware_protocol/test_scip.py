@@ -370,7 +370,8 @@ def test_scan_validates_on_construction() -> None:
 
 def test_independent_client_reads_our_scan() -> None:
     # hokuyolx is an independent SCIP client; use its line checking and number decoding.
-    hokuyolx = pytest.importorskip("hokuyolx")
+    import hokuyolx  # a test dependency: a broken install must fail, not skip
+
     values = np.arange(0, 1081 * 37, 37, dtype=np.uint32) % 262144
     block = scip.encode_scan("MD0000108001000", 99, values).decode("ascii")
     lines = block[:-2].split("\n")

@@ -80,9 +80,8 @@ def test_arms_and_follows_the_route(driving: Car) -> None:
 def test_imu_stall_stops_the_car_and_it_drives_again(driving: Car) -> None:
     c = driving
     imu = c.wire.imu
-    t_fault = _fault_reaction(c, SUP.imu_max_age, imu.stall, "the IMU stalled")
+    _fault_reaction(c, SUP.imu_max_age, imu.stall, "the IMU stalled")
     t_back = c.act(imu.resume)
-    assert t_back > t_fault
     c.wait_moving_after(t_back, "driving again after the IMU resumed")
 
 
@@ -114,7 +113,7 @@ def test_vesc_unplug_releases_the_motor_and_reconnects(driving: Car) -> None:
     vesc = c.wire.vesc
     c.wait_cruising()
     mark = c.proc.mark()
-    t_fault = c.act_async(vesc.unplug)
+    c.act_async(vesc.unplug)
     # Nothing reaches an unplugged VESC: its firmware timeout releases the motor by itself.
     c.wait(
         lambda: vesc.timed_out and vesc.timeouts >= 1 and c.world.speed == 0.0,
@@ -127,11 +126,10 @@ def test_vesc_unplug_releases_the_motor_and_reconnects(driving: Car) -> None:
     c.wait(lambda: bool(c.wire.commands_since(t_back)), "a command after the VESC returned")
     first = c.wire.commands_since(t_back)[0]
     assert stopped(first), f"the first command after reconnecting was {first}"
-    moving = c.wait_moving_after(t_back, "driving again after the VESC returned")
+    c.wait_moving_after(t_back, "driving again after the VESC returned")
     # It re-arms from rest at max accel, not at the speed it had before the unplug.
     ramp_up = [x for x in c.wire.commands_since(t_back) if not stopped(x)]
     assert ramp_up[0].speed <= 0.5, ramp_up[0]
-    assert moving.t_ns > t_fault
 
 
 def test_garbage_on_every_line_does_not_stop_the_process(driving: Car) -> None:
@@ -146,8 +144,12 @@ def test_garbage_on_every_line_does_not_stop_the_process(driving: Car) -> None:
 
     t_fault = c.act(garbage)
     t_more = c.act(garbage)
+    distance_then = c.world.distance
     # The decoders resynchronise: the car keeps (or resumes) driving on good data.
-    c.wait(lambda: c.world.distance > 0 and _moving_for(c, t_more, 1.0), "a second of driving")
+    c.wait(
+        lambda: c.world.distance > distance_then and _moving_for(c, t_more, 1.0),
+        "a second of driving",
+    )
     assert finite(c.wire.commands_since(t_fault))
     assert c.proc.returncode is None
     assert not re.search(r"Traceback|CRITICAL", c.proc.output)
