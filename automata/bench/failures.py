@@ -16,9 +16,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
-import numpy as np
-import numpy.typing as npt
-
 from automata.bench.car_model import CarParams, CarState
 from automata.bench.track import Track, TurnLabel
 
@@ -39,22 +36,6 @@ class Footprint:
     @staticmethod
     def of(car: CarParams) -> Footprint:
         return Footprint(car.length, car.width, car.rear_overhang)
-
-    def corners(self, x: float, y: float, theta: float) -> npt.NDArray[np.float64]:
-        """The four corners (4, 2) in the map frame, counter-clockwise from the rear right."""
-        c, s = math.cos(theta), math.sin(theta)
-        front = self.length - self.rear_overhang
-        local = np.array(
-            [
-                [-self.rear_overhang, -self.width / 2],
-                [front, -self.width / 2],
-                [front, self.width / 2],
-                [-self.rear_overhang, self.width / 2],
-            ]
-        )
-        return np.stack(
-            [x + local[:, 0] * c - local[:, 1] * s, y + local[:, 0] * s + local[:, 1] * c], 1
-        )
 
 
 def touches_wall(

@@ -27,7 +27,7 @@ from tqdm import tqdm
 from automata.control.model_interface import ModelKind
 from automata.learn.dataset import Dataset
 from automata.learn.metrics import IDEAL, Rmse, rmse
-from automata.learn.nets import Normalisation, make_model
+from automata.learn.nets import Normalisation, make_model, weighted_loss
 
 log = logging.getLogger(__name__)
 
@@ -159,12 +159,12 @@ def train(
             total = torch.zeros(())
             for i in range(0, n, bs):
                 xb = xe[i : i + bs] if uses_imu else None
-                diff = ce[i : i + bs] - net(xb, de[i : i + bs])
-                loss = (diff.square() * weight).sum(dim=1).mean()
+                target = ce[i : i + bs]
+                loss = weighted_loss(net(xb, de[i : i + bs]), target, weight)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()  # type: ignore[no-untyped-call]
                 opt.step()
-                total += loss.detach() * diff.shape[0]
+                total += loss.detach() * target.shape[0]
             model.eval()
             with torch.no_grad():
                 val = 0.0
