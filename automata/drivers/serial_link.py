@@ -118,19 +118,20 @@ class SerialLink:
     async def read_within(self, timeout_s: float) -> bytes | None:
         """The next bytes, or None if none arrive within ``timeout_s``. Raises LinkLost.
 
-        Not asyncio.wait_for: on Python 3.10/3.11 it swallows a cancellation that arrives
-        just as the read completes, and a driver would keep running after being cancelled.
-        asyncio.wait always lets the cancellation through.
+        A timer on the same future the fd reader completes, not asyncio.wait_for (which on
+        Python 3.10/3.11 can swallow a cancellation that lands as the read completes) and
+        not a task per read (the VN-100 reads 200 times a second).
         """
-        read = asyncio.ensure_future(self.read())
-        try:
-            done, _ = await asyncio.wait({read}, timeout=timeout_s)
-        finally:
-            if not read.done():
-                read.cancel()
-                # Let it unregister its fd reader before the caller closes the link.
-                await asyncio.wait({read})
-        return read.result() if done else None
+        assert self._loop is not None
+        deadline = self._loop.time() + timeout_s
+        while True:
+            data = self._read_now()
+            if data:
+                return data
+            remaining = deadline - self._loop.time()
+            if remaining <= 0:
+                return None
+            await self._wait_readable(remaining)
 
     def _read_now(self) -> bytes:
         if self._serial is None:
@@ -148,13 +149,17 @@ class SerialLink:
         self.bytes_in += len(data)
         return data
 
-    async def _wait_readable(self) -> None:
+    async def _wait_readable(self, timeout_s: float | None = None) -> None:
+        """Until the port is readable (or ``timeout_s`` has passed)."""
         assert self._loop is not None
         fut = self._loop.create_future()
         self._loop.add_reader(self._fd, _set_done, fut)
+        timer = None if timeout_s is None else self._loop.call_later(timeout_s, _set_done, fut)
         try:
             await fut
         finally:
+            if timer is not None:
+                timer.cancel()
             if self._serial is not None:
                 self._loop.remove_reader(self._fd)
 
