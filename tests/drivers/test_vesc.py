@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import asyncio
-import time
 import contextlib
 import itertools
 import math
+import time
 from collections.abc import AsyncIterator, Callable
 
 import pytest

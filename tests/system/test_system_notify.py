@@ -10,7 +10,6 @@ status keeps coming while the watchdog pings must stop.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import signal
 import socket
 import tempfile
