@@ -200,15 +200,32 @@ class ControllerConfig:
 class CollectConfig:
     """Data collection (`automata collect`): who drives, and the random driver's ranges."""
 
-    # joystick: the operator drives (the paper); random: the supervisor-guarded random
-    # driver picks (v, c) itself, still only while the deadman is held.
-    drive: Literal["joystick", "random"] = "joystick"
+    # joystick: the operator drives (the paper); random: the random driver picks (v, c)
+    # itself, stopped by a collision check of its arc against the LiDAR and kept inside the
+    # geofence; route: the baseline follows route.file while the collector varies its target
+    # speed and perturbs its curvature. The automatic drives still need the deadman held.
+    drive: Literal["joystick", "random", "route"] = "joystick"
     speed_min: float = _num(0.0, 0.0, 15.0)  # m/s; the paper drove v in [0, 3]
     speed_max: float = _num(3.0, 0.0, 15.0)
     curvature_max: float = _num(1.35, 0.0, 10.0)  # 1/m; c in [-max, max], the paper's 1.35
     hold_min: float = _num(0.5, 0.05, 60.0)  # s a random (v, c) is held, drawn uniformly
     hold_max: float = _num(2.0, 0.05, 60.0)
     seed: int | None = _num(None, 0, 2**63 - 1)  # None: a fresh seed, logged at start
+    # route: 1/m added to the planner's curvature, drawn uniformly in [-p, p] every hold and
+    # shrunk (or dropped) whenever the perturbed arc's free path is too short to stop in.
+    curvature_perturbation: float = _num(0.5, 0.0, 10.0)
+    # random: how far from the route (route.file) the car may go, m; null: no such fence.
+    geofence_m: float | None = _num(2.0, 0.05, 1000.0)
+    # random: a fence polygon [[x, y], ...] in the map frame (m, at least 3 corners); empty:
+    # none. With geofence_m as well, the car keeps inside both.
+    geofence_polygon: tuple[tuple[float, float], ...] = ()
+    # random: within this many m of a fence and heading out, the car steers back towards the
+    # route (or into the polygon) until it is twice as far inside again.
+    geofence_margin: float = _num(0.8, 0.01, 100.0)
+    # random, route: s from a brake command to the car braking at car.max_decel (the
+    # command latency plus the motor's response). The collectors' stops allow for the
+    # distance driven meanwhile; the bench car's is 0.09 s + a 0.2 s motor lag.
+    reaction_time: float = _num(0.3, 0.0, 5.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -329,7 +346,7 @@ def to_dict(cfg: object) -> dict[str, Any]:
         elif isinstance(value, Path):
             out[f.name] = str(value)
         elif isinstance(value, tuple):
-            out[f.name] = list(value)
+            out[f.name] = [list(v) if isinstance(v, tuple) else v for v in value]
         else:
             out[f.name] = value
     return out
@@ -686,6 +703,7 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
         report("collect.speed_min", f"{col.speed_min:g} must not exceed collect.speed_max")
     if col.hold_min > col.hold_max:
         report("collect.hold_min", f"{col.hold_min:g} must not exceed collect.hold_max")
+    _check_collect_drive(cfg, ctx)
 
     # An age shorter than two sample periods makes a healthy device look stale between
     # two samples (jitter of a single period is normal on a serial line).
@@ -702,3 +720,113 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
             f"{sup.vesc_max_age:g} s is under two telemetry periods at vesc.poll_rate_hz "
             f"{cfg.vesc.poll_rate_hz:g} (allowed: at least {2.0 / cfg.vesc.poll_rate_hz:g})",
         )
+
+
+def _check_collect_drive(cfg: Config, ctx: _Context) -> None:
+    """What the automatic collect drives need: the sensors their checks read, a sane fence."""
+    report = ctx.report
+    col = cfg.collect
+    if col.drive in ("random", "route") and not cfg.lidar.required:
+        report(
+            "lidar.required",
+            f"must be true when collect.drive is {col.drive!r} (its collision check reads the "
+            "scans: without them the car would drive blind)",
+        )
+    if col.drive == "route":
+        if cfg.route.file is None:
+            report("route.file", "required when collect.drive is 'route' (the route to follow)")
+        if not cfg.localization.required:
+            report(
+                "localization.required",
+                "must be true when collect.drive is 'route' (the route is followed on the pose)",
+            )
+    if col.drive == "random" and geofenced(cfg) and not cfg.localization.required:
+        report(
+            "localization.required",
+            "must be true when collect.drive is 'random' with a geofence (the fence is "
+            "checked on the pose); or drop collect.geofence_m and collect.geofence_polygon",
+        )
+    if col.geofence_m is not None and 2.0 * col.geofence_margin >= col.geofence_m:
+        report(
+            "collect.geofence_margin",
+            f"{col.geofence_margin:g} must be less than half of collect.geofence_m "
+            f"{col.geofence_m:g} (the car steers back until it is twice the margin inside)",
+        )
+    _check_polygon(col.geofence_polygon, "collect.geofence_polygon", ctx)
+
+
+def _check_polygon(polygon: Sequence[Sequence[float]], key: str, ctx: _Context) -> None:
+    if not polygon:
+        return
+    bad = [i for i, corner in enumerate(polygon) if len(corner) != 2]
+    for i in bad:
+        ctx.report(f"{key}[{i}]", f"expected [x, y], got {len(polygon[i])} numbers")
+    if bad:
+        return
+    if len(polygon) < 3:
+        ctx.report(key, f"needs at least 3 corners [x, y], got {len(polygon)}")
+        return
+    n = len(polygon)
+    twice_area = sum(
+        polygon[i][0] * polygon[(i + 1) % n][1] - polygon[(i + 1) % n][0] * polygon[i][1]
+        for i in range(n)
+    )
+    if abs(twice_area) < 1e-6:
+        ctx.report(key, "encloses no area (its corners lie on one line)")
+        return
+    for i in range(n):
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue  # neighbours through the closing edge
+            if _segments_cross(polygon[i], polygon[(i + 1) % n], polygon[j], polygon[(j + 1) % n]):
+                ctx.report(
+                    key,
+                    f"edge {i}-{(i + 1) % n} crosses edge {j}-{(j + 1) % n}: the fence must "
+                    "not cross itself (inside would be ambiguous)",
+                )
+                return
+
+
+def _segments_cross(
+    a: Sequence[float], b: Sequence[float], c: Sequence[float], d: Sequence[float]
+) -> bool:
+    def side(p: Sequence[float], q: Sequence[float], r: Sequence[float]) -> float:
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+
+    d1, d2 = side(c, d, a), side(c, d, b)
+    d3, d4 = side(a, b, c), side(a, b, d)
+    return ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0.0 not in (d1, d2, d3, d4)
+
+
+def geofenced(cfg: Config) -> bool:
+    """Whether ``collect.drive: random`` has a fence: a route with geofence_m, or a polygon."""
+    col = cfg.collect
+    return bool(col.geofence_polygon) or (col.geofence_m is not None and cfg.route.file is not None)
+
+
+def config_warnings(cfg: Config) -> tuple[Problem, ...]:
+    """What a valid config allows but an operator should know before driving it."""
+    out: list[Problem] = []
+    col = cfg.collect
+    if col.drive == "random":
+        if not geofenced(cfg):
+            out.append(
+                Problem(
+                    "collect.geofence_m",
+                    "collect.drive is 'random' with no geofence: only the LiDAR collision "
+                    "check keeps the car off obstacles, and nothing keeps it in the area "
+                    "(set route.file with collect.geofence_m, or collect.geofence_polygon)",
+                )
+            )
+        else:
+            radius = 1.0 / max(min(col.curvature_max, cfg.car.max_curvature), 1e-9)
+            if col.geofence_margin < radius:
+                out.append(
+                    Problem(
+                        "collect.geofence_margin",
+                        f"{col.geofence_margin:g} m is less than the tightest turning radius "
+                        f"{radius:.2f} m: heading straight out, the car can cross the fence by "
+                        f"up to {radius - col.geofence_margin:.2f} m before it has turned back",
+                    )
+                )
+    return tuple(out)

@@ -29,4 +29,6 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_BAD_CONFIG
     print(f"# resolved from {cfg.source}")
     print(config.to_yaml(cfg), end="")
+    for warning in config.config_warnings(cfg):
+        print(f"automata check-config: warning: {warning}", file=sys.stderr)
     return 0

@@ -29,6 +29,7 @@ import numpy as np
 
 from automata import config as config_mod
 from automata.config import Config
+from automata.control.collect_status import CollectResult
 from automata.control.controller import Controller, StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.drivers.car_devices import CarDevices
@@ -113,6 +114,8 @@ class Runtime:
                     else int.from_bytes(os.urandom(4), "little")
                 )
             log.info("collect: %s driving, seed %d", cfg.collect.drive, seed)
+            for warning in config_mod.config_warnings(cfg):
+                log.warning("collect: %s", warning)
             self.step_fn = CollectStep(cfg, seed)
         self.period_ns = round(1e9 / cfg.controller.rate_hz)
         self.step_latency = LatencyStats(cfg.status.latency_window)
@@ -333,6 +336,11 @@ class Runtime:
                 f" | {self.cfg.controller.mode} model {pc.model} fallback "
                 f"{pc.not_ready + pc.non_finite + pc.out_of_range}"
             )
+        elif isinstance(self.step_fn, CollectStep) and self.step_fn.counters is not None:
+            status = last.collect if isinstance(last, CollectResult) else None
+            events = () if status is None else status.events
+            now = f" ({','.join(e.value for e in events)})" if events else ""
+            extra = f" | {self.cfg.collect.drive}{now}: {self.step_fn.counters.line()}"
         return (
             f"{self.mode} {state}{reasons} | {devices} | step p50 {p50:.2f}ms p99 {p99:.2f}ms "
             f"jitter p99 {jitter_p99:.2f}ms overruns {self.counters.overruns}{extra}"

@@ -2,8 +2,9 @@
 
 ``run_lap`` drives one lap of a track with the controller the runtime builds (a fresh
 ``Controller.from_config`` per lap) and its very ``Controller.step`` (route, baseline, IKD
-policy, supervisor); ``run_collection`` drives the paper's random data collection with the
-runtime's ``CollectStep``, recorded with the runtime's ``RecordingWriter``.
+policy, supervisor); ``run_collection`` drives the data collection with the runtime's
+``CollectStep`` (the paper's random driver in a wall-free field, or a user's collection on a
+walled track), recorded with the runtime's ``RecordingWriter``.
 Nothing waits for a wall clock: the simulator is stepped from one sensor or control instant to
 the next, so a run is deterministic for its seed and many times faster than real time.
 
@@ -33,6 +34,7 @@ from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import BACKYARD, INDOOR, Terrain, TerrainLayout
 from automata.bench.track import TRACKS_DIR, Track, load_track
 from automata.config import Config
+from automata.control.collect_status import CollectCounters
 from automata.control.controller import Controller, StepInputs, with_target_speed
 from automata.control.ikd import Mode
 from automata.control.teleop import CollectStep
@@ -324,6 +326,53 @@ class CollectionResult:
     commands: int
     imu_samples: int
     dropped: int  # records the writer could not take (0 unless the disk failed)
+    track: str | None = None  # None: the wall-free field
+    drive: str = "random"
+    # On a track: every wall touched (and every stuck car), each followed by a restart.
+    failures: tuple[FailureRecord, ...] = ()
+    counters: CollectCounters | None = None  # the collector's interventions
+
+    @property
+    def collisions(self) -> int:
+        """Times the body touched a wall."""
+        return sum(1 for f in self.failures if f.kind == "collision")
+
+
+CollectDrive = Literal["random", "route"]
+
+# Collecting, the car stands still on purpose (a drawn speed near 0, a stop for a blocked arc,
+# then a fresh draw): only this long at rest is the collector stuck, reported as a failure.
+COLLECT_STUCK_S: Final = 30.0
+
+
+def collection_config(
+    cfg: Config,
+    *,
+    seed: int,
+    out_dir: Path,
+    drive: CollectDrive = "random",
+    track: TrackName | None = None,
+    carrot_distance: float | None = None,
+) -> Config:
+    """The config a fast-mode collection runs: the drive and, on a track, its route.
+
+    In the wall-free field (no track) there is no route, so no geofence: the random driver
+    alone, as the shipped models were collected, with its collision check on the field's
+    empty scans.
+    """
+    if track is None and drive != "random":
+        raise ValueError(f"drive={drive!r} needs a track (the route to follow)")
+    route = replace(cfg.route, file=None if track is None else TRACKS[track].route_file)
+    controller = cfg.controller
+    if carrot_distance is not None:
+        controller = replace(controller, carrot_distance=carrot_distance)
+    return replace(
+        cfg,
+        collect=replace(cfg.collect, drive=drive, seed=seed),
+        route=route,
+        controller=controller,
+        record=replace(cfg.record, directory=out_dir),
+    )
 
 
 def run_collection(
@@ -335,26 +384,57 @@ def run_collection(
     base: Config | None = None,
     prefix: str = "collect",
     progress: Callable[[float], None] | None = None,
+    drive: CollectDrive = "random",
+    track: TrackName | None = None,
+    corridor_width: float = 1.0,
+    carrot_distance: float | None = None,
 ) -> CollectionResult:
-    """The paper's data collection: the random driver for ``minutes`` over the backyard terrain.
+    """The paper's data collection: ``minutes`` of ``drive`` through the runtime's collect step.
 
-    The car drives free (no walls: the terrain map repeats beyond its bounds), through the
-    runtime's ``CollectStep`` and its supervisor, recorded like ``automata collect`` records:
-    IMU, odometry, poses, the final command and the supervisor's state, all at their car rates.
-    Scans are not recorded: the training box does not read them and they would be most of the
-    file. ``prefix`` starts the file names (the training box orders sessions by name).
-    ``progress`` is called with the simulated seconds done, about once a second of them.
+    Without ``track`` (the default, how the shipped models were collected) the random driver
+    drives free over the backyard terrain: no walls, the terrain map repeats beyond its
+    bounds. With ``track`` the car collects as a user must: on that track, between its walls
+    (``corridor_width`` wide), on its terrain (lap 0's jitter throughout, the one the
+    experiment's laps never drive), with ``drive`` random (collision check and geofence) or
+    route (the baseline with random speeds and curvature perturbations; ``carrot_distance``
+    overrides the config's). A wall touched is a failure: recorded in the result, and the car
+    is put back on the path after the blamed turn, as in the laps.
+
+    Either way through the runtime's ``CollectStep`` and its supervisor, recorded like
+    ``automata collect`` records: IMU, odometry, poses, the final command (and u_B on the
+    route), the supervisor's and the collector's state, all at their car rates. Scans are
+    computed for the collision checks but not recorded: the training box does not read them
+    and they would be most of the file. ``prefix`` starts the file names (the training box
+    orders sessions by name). ``progress`` is called with the simulated seconds done, about
+    once a second of them.
     """
-    cfg = base or bench_config()
-    cfg = replace(
-        cfg,
-        collect=replace(cfg.collect, drive="random", seed=seed),
-        record=replace(cfg.record, directory=out_dir),
+    cfg = collection_config(
+        base or bench_config(),
+        seed=seed,
+        out_dir=out_dir,
+        drive=drive,
+        track=track,
+        carrot_distance=carrot_distance,
     )
-    sim_cfg = SimConfig()
+    walls: Track | None = None
+    if track is None:
+        sim_cfg = SimConfig()
+        terrain = terrain_for(BACKYARD, terrain_seed, 0)
+        route = None
+    else:
+        setup = TRACKS[track]
+        walls = track_for(setup.route_file, corridor_width)
+        # The training data keep lap 0's terrain jitter however many laps they drive.
+        sim_cfg = SimConfig(jitter_per_lap=False, stuck_seconds=COLLECT_STUCK_S)
+        terrain = terrain_for(setup.layout, terrain_seed, 0)
+        route = route_for(setup.route_file)
     schedule = Schedule.of(cfg, sim_cfg)
-    sim = Simulator(None, terrain_for(BACKYARD, terrain_seed, 0), seed=seed, config=sim_cfg)
-    step_fn = CollectStep(cfg, seed)
+    if walls is None:
+        # As the shipped models' data were made: the simulator's own default car.
+        sim = Simulator(None, terrain, seed=seed, config=sim_cfg)
+    else:
+        sim = Simulator(walls, terrain, seed=seed, car_config=cfg.car, config=sim_cfg)
+    step_fn = CollectStep(cfg, seed, route)
     writer = RecordingWriter(
         out_dir,
         config=config_mod.to_dict(cfg) | {"mode": "collect", "bench": "fast"},
@@ -366,15 +446,21 @@ def run_collection(
     )
     h = schedule.physics_ns / 1e9
     end = minutes * 60.0
+    start_ns = sim.now_ns
     imu: ImuSample | None = None
     odom: Odometry | None = None
+    pose: Pose | None = None
+    scan: Scan | None = None
     command: Command = STOP
+    failures: list[FailureRecord] = []
     commands = imus = 0
     next_report = 1.0
     try:
-        for ticks, due_odom, due_pose, _, due_control in schedule.events():
+        for ticks, due_odom, due_pose, due_scan, due_control in schedule.events():
             if ticks:
-                sim.step(command, ticks * h)
+                for f in sim.step(command, ticks * h):
+                    failures.append(FailureRecord.of(f, start_ns))
+                    step_fn.restart()
                 for sample in sim.imu_samples():
                     writer.put(schema.TOPIC_IMU, sample.t_host_ns, sample)
                     imu = sample
@@ -386,9 +472,12 @@ def run_collection(
                 odom = sim.odometry()
                 writer.put(schema.TOPIC_ODOM, now, odom)
             if due_pose:
-                writer.put(schema.TOPIC_POSE, now, sim.pose())
+                pose = sim.pose()
+                writer.put(schema.TOPIC_POSE, now, pose)
+            if due_scan:
+                scan = sim.scan()
             if due_control:
-                result = step_fn.step(StepInputs(imu=imu, odometry=odom), now)
+                result = step_fn.step(StepInputs(imu=imu, pose=pose, scan=scan, odometry=odom), now)
                 command = result.final.command
                 record_step(writer, result, now)
                 commands += 1
@@ -408,4 +497,8 @@ def run_collection(
         commands=commands,
         imu_samples=imus,
         dropped=writer.stats.dropped,
+        track=track,
+        drive=drive,
+        failures=tuple(failures),
+        counters=step_fn.counters,
     )

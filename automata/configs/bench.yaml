@@ -28,6 +28,14 @@ joystick:
   device: /tmp/automata-bench/js0   # no gamepad on the bench
   required: false           # the process must start without one
 
+collect:
+  # The simulated tracks are 1.0 m corridors (automata/bench/track.py): the random driver's
+  # fence hugs the route, with room for the car's half width to the walls.
+  curvature_perturbation: 0.5  # 1/m, route drive: added to the planner's curvature, +-
+  geofence_m: 0.3           # m from the route: 0.14 m of car and 0.06 m to spare to the walls
+  geofence_polygon: []      # no polygon: the corridor follows the route
+  geofence_margin: 0.12     # m: heading out within this of the fence, it steers back
+
 supervisor:
   # BENCH ONLY: the mocked car has no operator to hold the deadman button, so the car arms
   # as soon as every input is fresh. The runtime logs a loud warning when this is false.

@@ -74,13 +74,20 @@ controller:
   stop_margin: 0.3          # m kept free ahead of the bumper when stopping for an obstacle
 
 collect:
-  drive: joystick           # the operator drives, as in the paper; random: the random driver
+  drive: joystick           # joystick: the operator drives (the paper); random: the random
+                            # driver, checked against the LiDAR and kept in the geofence; route:
+                            # the baseline follows route.file at random speeds, perturbed
   speed_min: 0.0            # m/s, lower end of the random driver's speeds
   speed_max: 3.0            # m/s, the paper's 3 m/s
   curvature_max: 1.35       # 1/m, random curvatures in [-1.35, 1.35] as in the paper
   hold_min: 0.5             # s, shortest time one random (v, c) is held
   hold_max: 2.0             # s, longest: long enough to reach steady state
   seed: null                # null: a fresh seed each run (it is logged)
+  curvature_perturbation: 0.5  # 1/m, route: added to the planner's curvature, +-, per hold
+  geofence_m: 2.0           # m, random: farthest from route.file; null: no distance fence
+  geofence_polygon: []      # random: [[x, y], ...] fence in the map frame (m); []: none
+  geofence_margin: 0.8      # m, random: nearer the fence and heading out, it steers back
+                            # (>= the 0.74 m turning radius, so it turns before the fence)
 
 route:
   file: ../tracks/backyard_8turn.yaml  # the paper's 8-turn backyard track

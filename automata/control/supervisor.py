@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Literal
 
-from automata.config import CarConfig, Config, SupervisorConfig
+from automata.config import CarConfig, Config, SupervisorConfig, geofenced
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 
 # A late step must not license a speed jump: while no command was sent the car did not
@@ -60,11 +60,13 @@ ALL_INPUTS = frozenset(Input)
 def monitored_inputs(cfg: Config, mode: Literal["run", "collect"]) -> frozenset[Input]:
     """The inputs whose staleness stops the car in a mode.
 
-    ``run`` watches all four; ``collect`` (teleop) needs no map pose or scans, only the IMU and
-    the VESC that the training labels come from. A device configured ``required: false`` is
-    not watched: the operator said the car runs without it.
+    ``run`` watches all four. ``collect`` watches the IMU and the VESC that the training labels
+    come from, and what its drive's checks read: ``route`` follows the route like ``run``
+    (all four); ``random`` checks its arc against the LiDAR, and its geofence on the pose;
+    ``joystick`` (teleop) needs neither. A device configured ``required: false`` is not
+    watched: the operator said the car runs without it.
     """
-    wanted = ALL_INPUTS if mode == "run" else frozenset({Input.IMU, Input.VESC})
+    wanted = ALL_INPUTS if mode == "run" else _collect_inputs(cfg)
     required = {
         Input.IMU: cfg.imu.required,
         Input.LOCALIZATION: cfg.localization.required,
@@ -72,6 +74,16 @@ def monitored_inputs(cfg: Config, mode: Literal["run", "collect"]) -> frozenset[
         Input.VESC: cfg.vesc.required,
     }
     return frozenset(i for i in wanted if required[i])
+
+
+def _collect_inputs(cfg: Config) -> frozenset[Input]:
+    drive = cfg.collect.drive
+    if drive == "route":
+        return ALL_INPUTS
+    if drive == "random":
+        with_pose = {Input.LOCALIZATION} if geofenced(cfg) else set()
+        return frozenset({Input.IMU, Input.VESC, Input.LIDAR, *with_pose})
+    return frozenset({Input.IMU, Input.VESC})
 
 
 class State(str, Enum):

@@ -1,19 +1,31 @@
 """The collect step (`automata collect`): the paper's data collection, under the supervisor.
 
-Either the operator drives with the gamepad, or a random driver holds random (v, c) pairs
-for random times over the configured ranges (the paper's v in [0, 3] m/s, c in
-[-1.35, 1.35] 1/m). Both go through the same supervisor as autonomy, so the deadman, the
-limits and the staleness rules hold while collecting too.
+Who drives is ``collect.drive``:
+
+- ``joystick``: the operator, with the gamepad (the paper);
+- ``random``: the random driver's uniform (v, c), behind a collision check against the LiDAR
+  and a geofence (``automata.control.random_collector``);
+- ``route``: the baseline following the route, with a random target speed and curvature
+  perturbation that its free path allows (``automata.control.route_collector``).
+
+All go through the same supervisor as autonomy, so the deadman, the limits and the staleness
+rules hold while collecting too; the automatic drives have the supervisor watch the inputs
+their checks read (``monitored_inputs(cfg, "collect")``).
 """
 
 from __future__ import annotations
 
-import random
-
-from automata.config import CollectConfig, Config, JoystickConfig
-from automata.control.controller import StepInputs, StepResult
+from automata.config import Config, JoystickConfig
+from automata.control.collect_status import CollectCounters, CollectResult, CollectStatus
+from automata.control.controller import StepInputs
+from automata.control.random_collector import RandomCollector, RandomDriver
+from automata.control.route_collector import RouteCollector
 from automata.control.supervisor import Supervisor, SupervisorInputs, monitored_inputs
 from automata.messages import STOP, Command, JoystickState
+from automata.planning.baseline import BaselineDecision
+from automata.planning.route import Progress, Route, load_route
+
+__all__ = ["CollectStep", "RandomDriver", "joystick_command"]
 
 
 def joystick_command(
@@ -26,38 +38,65 @@ def joystick_command(
     return Command(speed, max(-1.0, min(1.0, js.steering)) * max_curvature)
 
 
-class RandomDriver:
-    """Piecewise-constant random commands; pure: the time is passed in, the seed fixed."""
-
-    def __init__(self, cfg: CollectConfig, seed: int) -> None:
-        self.cfg = cfg
-        self.seed = seed
-        self._rng = random.Random(seed)
-        self._until_ns: int | None = None
-        self._command = STOP
-
-    def command(self, now_ns: int) -> Command:
-        if self._until_ns is None or now_ns >= self._until_ns:
-            rng, c = self._rng, self.cfg
-            self._command = Command(
-                rng.uniform(c.speed_min, c.speed_max),
-                rng.uniform(-c.curvature_max, c.curvature_max),
-            )
-            self._until_ns = now_ns + round(rng.uniform(c.hold_min, c.hold_max) * 1e9)
-        return self._command
-
-
 class CollectStep:
-    def __init__(self, cfg: Config, seed: int) -> None:
+    """One collect period: the driver's proposal, then the supervisor."""
+
+    def __init__(self, cfg: Config, seed: int, route: Route | None = None) -> None:
+        """``route``: ``route.file``'s route, already loaded (default: loaded here).
+
+        Without ``route.file`` there is no route, whatever is passed: what the supervisor
+        watches follows from the config alone (``monitored_inputs``).
+        """
         self.cfg = cfg
-        self.random = RandomDriver(cfg.collect, seed) if cfg.collect.drive == "random" else None
+        drive = cfg.collect.drive
+        if cfg.route.file is None or drive == "joystick":
+            route = None
+        elif route is None:
+            route = load_route(cfg.route.file)
         self.supervisor = Supervisor(
             cfg.supervisor, cfg.car, monitored=monitored_inputs(cfg, "collect")
         )
+        limits = self.supervisor.curvature_range
+        self.random = (
+            RandomCollector(cfg, seed, route, curvature_range=limits) if drive == "random" else None
+        )
+        self.route: RouteCollector | None = None
+        if drive == "route":
+            if route is None:
+                raise ValueError("route.file: required when collect.drive is 'route'")
+            self.route = RouteCollector(cfg, seed, route, curvature_range=limits)
 
-    def step(self, inputs: StepInputs, now_ns: int) -> StepResult:
+    @property
+    def counters(self) -> CollectCounters | None:
+        """The collector's intervention counts (None: joystick drive)."""
+        collector = self.random or self.route
+        return None if collector is None else collector.counters
+
+    def restart(self) -> None:
+        """The car was carried somewhere else (the bench's restart after a failure)."""
+        if self.route is not None:
+            self.route.restart()
+
+    def step(self, inputs: StepInputs, now_ns: int) -> CollectResult:
+        last = self.supervisor.last_output
+        proposed: Command | None
+        fallback: Command | None = None
+        decision: BaselineDecision | None = None
+        progress: Progress | None = None
+        status: CollectStatus | None = None
+        lost = False
         if self.random is not None:
-            proposed = self.random.command(now_ns)
+            proposed, status = self.random.propose(inputs, now_ns, last)
+        elif self.route is not None:
+            out = self.route.propose(inputs, now_ns, last)
+            proposed, decision, progress, lost, status = (
+                out.command,
+                out.decision,
+                out.progress,
+                out.lost,
+                out.status,
+            )
+            fallback = None if decision is None else decision.command
         else:
             proposed = joystick_command(
                 inputs.joystick, self.cfg.joystick, self.cfg.car.max_curvature
@@ -65,11 +104,15 @@ class CollectStep:
         final = self.supervisor.step(
             SupervisorInputs.from_samples(
                 imu=inputs.imu,
+                pose=inputs.pose,
+                scan=inputs.scan,
                 odometry=inputs.odometry,
                 joystick=inputs.joystick,
+                localization_lost=lost,
                 shutdown=inputs.shutdown,
             ),
             proposed,
             now_ns,
+            fallback=fallback,
         )
-        return StepResult(final)
+        return CollectResult(final, decision, None, progress, collect=status)

@@ -28,6 +28,7 @@ TOPIC_JOYSTICK: Final = "/joystick"
 TOPIC_COMMAND_BASELINE: Final = "/command/baseline"
 TOPIC_COMMAND_FINAL: Final = "/command/final"
 TOPIC_SUPERVISOR: Final = "/supervisor"
+TOPIC_COLLECT: Final = "/collect"  # the collector's status (random / route drive)
 
 # Names of the MCAP metadata records written at the start of every file.
 META_RECORDING: Final = "automata.recording"  # schema version, session, file index, clocks
@@ -164,6 +165,18 @@ TOPICS: Final[dict[str, TopicSpec]] = {
                 "title": "automata.SupervisorState",
                 "type": "object",
                 "description": "The supervisor's state as a flat mapping (armed, reason, counts)",
+            },
+            dict,
+        ),
+        TopicSpec(
+            TOPIC_COLLECT,
+            "automata.CollectState",
+            {
+                "$schema": "https://json-schema.org/draft/2020-12/schema",
+                "title": "automata.CollectState",
+                "type": "object",
+                "description": "The collector's pick and why the proposal differs from it "
+                "(events: arc_blocked, geofence_return, ...), one per control step",
             },
             dict,
         ),

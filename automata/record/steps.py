@@ -1,7 +1,9 @@
-"""What the recording keeps of one control step: u_B, the final command, the supervisor."""
+"""What the recording keeps of one control step: u_B, the final command, the supervisor, and
+in collect mode the collector's status."""
 
 from __future__ import annotations
 
+from automata.control.collect_status import CollectResult
 from automata.control.controller import StepResult
 from automata.record import schema
 from automata.record.writer import RecordingWriter
@@ -25,3 +27,5 @@ def record_step(writer: RecordingWriter, result: StepResult, now_ns: int) -> Non
             "fallback": None if result.policy is None else result.policy.fallback,
         },
     )
+    if isinstance(result, CollectResult) and result.collect is not None:
+        writer.put(schema.TOPIC_COLLECT, now_ns, result.collect.to_record())

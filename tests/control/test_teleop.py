@@ -3,12 +3,15 @@ from __future__ import annotations
 import itertools
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
+from automata.bench.lidar_sim import BEAM_ANGLES
 from automata.config import CollectConfig, JoystickConfig, load, shipped
 from automata.control.controller import StepInputs
-from automata.control.teleop import CollectStep, RandomDriver, joystick_command
-from automata.messages import ImuSample, JoystickState, Odometry
+from automata.control.random_collector import RandomDriver
+from automata.control.teleop import CollectStep, joystick_command
+from automata.messages import ImuSample, JoystickState, Odometry, Scan
 
 
 def test_joystick_maps_forward_throttle_and_steering() -> None:
@@ -40,10 +43,11 @@ def test_collect_step_drives_only_with_the_deadman() -> None:
     cfg = replace(
         cfg,
         supervisor=replace(cfg.supervisor, require_deadman=True),
-        collect=replace(cfg.collect, drive="random"),
+        collect=replace(cfg.collect, drive="random", geofence_m=None),
     )
     step = CollectStep(cfg, seed=1)
     speeds = {True: [], False: []}
+    no_return = np.full(BEAM_ANGLES.size, np.nan, dtype=np.float32)  # an open field
     for held in (False, True):
         for k in range(80):
             now = (k + 1) * 25_000_000 + (0 if not held else 10**10)
@@ -51,6 +55,7 @@ def test_collect_step_drives_only_with_the_deadman() -> None:
                 imu=ImuSample(now, now, (0.0, 0.0, -9.81), (0.0, 0.0, 0.0)),
                 odometry=Odometry(now, 0.0, 0.0, 16.0, 0),
                 joystick=JoystickState(now, (), (), deadman=held),
+                scan=Scan(now, now // 1_000_000, no_return, BEAM_ANGLES),
             )
             speeds[held].append(step.step(inputs, now).final.command.speed)
     assert max(speeds[False]) == 0.0
