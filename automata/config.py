@@ -215,6 +215,7 @@ class CollectConfig:
     # shrunk (or dropped) whenever the perturbed arc's free path is too short to stop in.
     curvature_perturbation: float = _num(0.5, 0.0, 10.0)
     # random: how far from the route (route.file) the car may go, m; null: no such fence.
+    # route: an offset pushing the car further out is dropped geofence_margin short of it.
     geofence_m: float | None = _num(2.0, 0.05, 1000.0)
     # random: a fence polygon [[x, y], ...] in the map frame (m, at least 3 corners); empty:
     # none. With geofence_m as well, the car keeps inside both.

@@ -319,10 +319,77 @@ def test_an_empty_file_is_the_defaults(tmp_path: Path) -> None:
         ),
         ({"supervisor": {"imu_max_age": 0.005}}, "supervisor.imu_max_age"),
         ({"vesc": {"poll_rate_hz": 5}}, "supervisor.vesc_max_age"),
+        ({"collect": {"drive": "route"}}, "route.file"),
+        ({"collect": {"drive": "random"}, "lidar": {"required": False}}, "lidar.required"),
+        ({"collect": {"drive": "route", "geofence_m": None}, "lidar": {"required": False}}, ""),
+        ({"collect": {"geofence_margin": 1.0}}, "collect.geofence_margin"),
+        ({"collect": {"geofence_polygon": [[0, 0], [1, 0]]}}, "collect.geofence_polygon"),
+        ({"collect": {"geofence_polygon": [[0, 0], [1, 0, 2], [1, 1]]}}, ""),
+        ({"collect": {"geofence_polygon": [[0, 0], [1, 1], [2, 2]]}}, "collect.geofence_polygon"),
+        (
+            {"collect": {"geofence_polygon": [[0, 0], [3, 0], [0, 1], [2, 2]]}},
+            "collect.geofence_polygon",
+        ),
     ],
 )
 def test_cross_field_rules_name_the_key_to_change(raw: object, key: str) -> None:
-    assert _problem(raw).key == key
+    if key:
+        assert _problem(raw).key == key
+        return
+    with pytest.raises(ConfigError) as info:  # more than one problem, each named
+        config.from_dict(raw)
+    assert len(info.value.problems) >= 1
+    assert all(p.key for p in info.value.problems)
+
+
+def test_collect_drive_errors_name_each_key_and_the_reason() -> None:
+    with pytest.raises(ConfigError) as info:
+        config.from_dict(
+            {"collect": {"drive": "route"}, "lidar": {"required": False}},
+        )
+    assert set(info.value.keys) == {"lidar.required", "route.file"}
+    assert "drive blind" in str(info.value)
+    with pytest.raises(ConfigError) as info:
+        config.from_dict({"collect": {"geofence_polygon": [[0, 0], [1, 0, 2], [1, 1]]}})
+    assert info.value.keys == ("collect.geofence_polygon[1]",)
+    crossing = {"collect": {"geofence_polygon": [[0, 0], [3, 0], [0, 1], [2, 2]]}}
+    assert "crosses" in _problem(crossing).message
+
+
+def test_a_fenced_random_drive_needs_the_pose() -> None:
+    route = str(config.SHIPPED_DIR.parent / "tracks" / "backyard_8turn.yaml")
+    raw = {
+        "collect": {"drive": "random"},
+        "route": {"file": route},
+        "localization": {"required": False},
+    }
+    assert _problem(raw).key == "localization.required"
+    raw["collect"] = {"drive": "random", "geofence_m": None}  # no fence: no pose needed
+    assert config.from_dict(raw).collect.geofence_m is None
+
+
+def test_warnings_say_when_random_drive_has_no_geofence() -> None:
+    unfenced = config.from_dict({"collect": {"drive": "random"}})  # no route.file
+    warnings = config.config_warnings(unfenced)
+    assert [w.key for w in warnings] == ["collect.geofence_m"]
+    assert "no geofence" in warnings[0].message
+    real = config.load(config.shipped("ut_automata"), overrides={"collect.drive": "random"})
+    assert config.config_warnings(real) == ()  # fenced 2 m off the route, margin 0.8 m
+    tight = config.load(
+        config.shipped("ut_automata"),
+        overrides={"collect.drive": "random", "collect.geofence_margin": "0.5"},
+    )
+    (w,) = config.config_warnings(tight)
+    assert w.key == "collect.geofence_margin"
+    assert "turning radius 0.74 m" in w.message
+    assert config.config_warnings(config.load(config.shipped("ut_automata"))) == ()  # joystick
+
+
+def test_a_geofence_polygon_round_trips_through_yaml(tmp_path: Path) -> None:
+    cfg = config.from_dict({"collect": {"geofence_polygon": [[0, 0], [4, 0], [4, 3.5]]}})
+    assert cfg.collect.geofence_polygon == ((0.0, 0.0), (4.0, 0.0), (4.0, 3.5))
+    path = _write(tmp_path, config.to_yaml(cfg))
+    assert config.load(path).collect.geofence_polygon == cfg.collect.geofence_polygon
 
 
 def test_learned_mode_needs_the_models_imu_rate(tmp_path: Path) -> None:

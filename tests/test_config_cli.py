@@ -69,3 +69,22 @@ def test_the_installed_command_fails_on_a_missing_file(tmp_path: Path) -> None:
     )
     assert proc.returncode == 1
     assert "cannot read" in proc.stderr
+
+
+def test_check_config_warns_of_random_drive_without_a_geofence(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    args = [
+        "check-config",
+        "ut_automata",
+        "--set",
+        "collect.drive=random",
+        "--set",
+        "route.file=null",
+    ]
+    assert cli.main(args) == 0
+    err = capsys.readouterr().err
+    assert "warning: collect.geofence_m:" in err
+    assert "no geofence" in err
+    assert cli.main(["check-config", "ut_automata", "--set", "collect.drive=random"]) == 0
+    assert "warning" not in capsys.readouterr().err

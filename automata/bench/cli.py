@@ -2,7 +2,7 @@
 
     automata bench experiment [--out DIR] [--json] [--laps N] [--quick] [--models DIR]
     automata bench models --out DIR [--seed S] [--compare DIR]   collect + train: the models
-    automata bench collect --out FILE --minutes M --seed S
+    automata bench collect --out FILE --minutes M --seed S [--track T --drive random|route]
     automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
 
 ``automata.cli`` calls ``configure(parser, "bench")`` and then ``run(args)``. Each verb is one
@@ -211,33 +211,98 @@ def _configure_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--minutes", type=float, required=True, help="simulated minutes")
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--terrain-seed", type=int, default=0)
+    p.add_argument(
+        "--track",
+        choices=("backyard", "indoor"),
+        default=None,
+        help="collect on this track between its walls, as a user must (default: the "
+        "wall-free field the shipped models were collected in)",
+    )
+    p.add_argument(
+        "--drive",
+        choices=("random", "route"),
+        default="random",
+        help="random: the random driver (on a track: collision check and geofence); route: "
+        "the baseline at random speeds with curvature perturbations (needs --track)",
+    )
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
 
 
 def _run_collect(args: argparse.Namespace) -> int:
+    from automata.bench.coverage import coverage
+    from automata.bench.experiment import CARROT_DISTANCE
     from automata.bench.fast import run_collection
+    from automata.learn.dataset import build_dataset
+    from automata.learn.errors import DataError
 
     out: Path = args.out
     if out.suffix != ".mcap":
         return _fail("collect", f"{out}: --out must name an .mcap file", 2)
     if not args.minutes > 0:
         return _fail("collect", "--minutes must be > 0", 2)
+    if args.drive == "route" and args.track is None:
+        return _fail("collect", "--drive route needs --track (the route to follow)", 2)
     if out.exists():
         return _fail("collect", f"{out}: exists; not overwritten")
     out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix=".collect-", dir=out.parent) as tmp:
         result = run_collection(
-            Path(tmp), minutes=args.minutes, seed=args.seed, terrain_seed=args.terrain_seed
+            Path(tmp),
+            minutes=args.minutes,
+            seed=args.seed,
+            terrain_seed=args.terrain_seed,
+            drive=args.drive,
+            track=args.track,
+            # On a track the planner steers as in the experiment's laps (its 1.0 m corridor).
+            carrot_distance=None if args.track is None else CARROT_DISTANCE,
         )
         if len(result.files) != 1:
             return _fail("collect", f"the recording rotated into {len(result.files)} files")
         shutil.move(result.files[0], out)
     wall = time.perf_counter() - t0
-    print(
-        f"wrote {out}: {result.sim_seconds / 60:.1f} simulated minutes, {result.commands} "
-        f"commands, {result.imu_samples} IMU samples, {result.dropped} dropped, in {wall:.1f} s"
-    )
-    return 0 if result.dropped == 0 else 1
+    try:
+        data = build_dataset([out], split="none")
+    except DataError as e:
+        return _fail("collect", f"{out}: no training samples: {e}")
+    commanded = coverage(data.command[:, 0], data.command[:, 1])
+    achieved = coverage(data.desired[:, 0], data.desired[:, 1])
+    collisions = result.collisions
+    counters = result.counters
+    if args.json:
+        figures = {
+            "file": str(out),
+            "track": result.track,
+            "drive": result.drive,
+            "sim_seconds": result.sim_seconds,
+            "wall_seconds": round(wall, 2),
+            "commands": result.commands,
+            "imu_samples": result.imu_samples,
+            "dropped": result.dropped,
+            "collisions": collisions,
+            "failures": [asdict(f) for f in result.failures],
+            "collector": None if counters is None else asdict(counters),
+            "samples": len(data),
+            "sample_drops": data.drops,
+            "coverage_commanded": commanded.to_json(),
+            "coverage_achieved": achieved.to_json(),
+        }
+        print(json.dumps(figures))
+    else:
+        where = f"{result.track} track" if result.track else "wall-free field"
+        print(
+            f"wrote {out}: {result.sim_seconds / 60:.1f} simulated minutes of {result.drive} "
+            f"driving on the {where}, {result.commands} commands, {result.imu_samples} IMU "
+            f"samples, {result.dropped} dropped, in {wall:.1f} s"
+        )
+        if result.track is not None:
+            what = ", ".join(f"{f.kind} at {f.turn} ({f.t:.1f} s)" for f in result.failures)
+            print(f"  walls touched: {collisions}; failures: {what or 'none'}")
+        if counters is not None:
+            print(f"  collector: {counters.line()}")
+        print("\n".join(commanded.lines("  commanded (v_c, c_c)")))
+        print("\n".join(achieved.lines("  achieved (v_r, c_r)")))
+    return 0 if result.dropped == 0 and collisions == 0 else 1
 
 
 # --- lap -----------------------------------------------------------------------------------
@@ -363,7 +428,8 @@ VERBS: dict[str, Verb] = {
         _run_models,
     ),
     "collect": Verb(
-        "the random-driver data collection on the backyard terrain, as one MCAP file",
+        "a fast-mode data collection as one MCAP file: the random driver in the wall-free "
+        "field, or random / route drive on a walled track; prints walls touched and coverage",
         _configure_collect,
         _run_collect,
     ),

@@ -35,6 +35,7 @@ collect:
   geofence_m: 0.3           # m from the route: 0.14 m of car and 0.06 m to spare to the walls
   geofence_polygon: []      # no polygon: the corridor follows the route
   geofence_margin: 0.12     # m: heading out within this of the fence, it steers back
+  reaction_time: 0.3        # s: the simulated car's 0.09 s latency and 0.2 s motor lag
 
 supervisor:
   # BENCH ONLY: the mocked car has no operator to hold the deadman button, so the car arms

@@ -84,10 +84,13 @@ collect:
   hold_max: 2.0             # s, longest: long enough to reach steady state
   seed: null                # null: a fresh seed each run (it is logged)
   curvature_perturbation: 0.5  # 1/m, route: added to the planner's curvature, +-, per hold
-  geofence_m: 2.0           # m, random: farthest from route.file; null: no distance fence
+  geofence_m: 2.0           # m, random: farthest from route.file; null: no distance fence;
+                            # route: no offset pushes the car past geofence_m - margin
   geofence_polygon: []      # random: [[x, y], ...] fence in the map frame (m); []: none
   geofence_margin: 0.8      # m, random: nearer the fence and heading out, it steers back
                             # (>= the 0.74 m turning radius, so it turns before the fence)
+  reaction_time: 0.3        # s, random/route: brake command to braking at max_decel (latency
+                            # + motor response); the collectors' stops allow for it
 
 route:
   file: ../tracks/backyard_8turn.yaml  # the paper's 8-turn backyard track

@@ -41,7 +41,7 @@ class CollectStatus:
 
     drive: str  # "random" or "route"
     wanted: Command  # random: the drawn (v, c); route: the target speed and planner + offset
-    offset: float = 0.0  # route: the curvature perturbation applied this step, 1/m
+    offset: float = 0.0  # route: the perturbation added to the planner's curvature, 1/m
     free_path: float | None = None  # m along the proposed arc (None: not evaluated)
     events: tuple[CollectEvent, ...] = ()
 

@@ -16,26 +16,30 @@ it and the supervisor:
   ``arc_blocked``.
 - Geofence (a distance from the route and/or a polygon, ``automata.planning.geofence``):
   within ``collect.geofence_margin`` of the fence and heading out, or outside it, the random
-  curvature is replaced by the baseline's arc towards the fence's target (the route's carrot
-  ahead in the direction of travel) until the car is twice the margin inside again. The
-  random speed stays, and the collision check still applies to the arc driven.
+  curvature is replaced by one towards the fence's target (the route's carrot ahead in the
+  direction of travel): pure pursuit, or the nearest of the baseline's arcs clear for the
+  stop, until the car is twice the margin inside again. The random speed stays, and the
+  collision check still applies to the arc driven.
 
 Pure: the time and the newest inputs are arguments; the driver's seed fixes every draw.
 """
 
 from __future__ import annotations
 
+import math
 import random
+
+import numpy as np
 
 from automata.config import CollectConfig, Config
 from automata.control.collect_status import CollectCounters, CollectEvent, CollectStatus
 from automata.control.controller import StepInputs
 from automata.control.driven_arc import driven_curvature
 from automata.control.supervisor import SupervisorOutput
-from automata.messages import STOP, Command
+from automata.messages import STOP, Command, Pose
 from automata.planning.arc_clearance import ArcClearance, freest_arc
 from automata.planning.baseline import Baseline
-from automata.planning.geofence import FenceReading, Geofence
+from automata.planning.geofence import FenceReading, Geofence, Point
 from automata.planning.route import Route
 
 
@@ -130,9 +134,7 @@ class RandomCollector:
                 return Command(0.0, last.command.curvature), status
             reading = self.fence.read(pose.x, pose.y, pose.theta)
             if reading is not None and self._keep_in(reading, events):
-                curvature = self.baseline.decide(
-                    pose, reading.target, speed=current, scan=inputs.scan
-                ).curvature
+                curvature = self._steer_back(pose, reading.target, max(draw.speed, current), inputs)
         measured = 0.0 if inputs.odometry is None else inputs.odometry.speed
         free = self.arcs.band_free_path(
             curvature,
@@ -173,6 +175,27 @@ class RandomCollector:
         if self._returning:
             events.append(CollectEvent.GEOFENCE_RETURN)
         return self._returning
+
+    def _steer_back(self, pose: Pose, target: Point, speed: float, inputs: StepInputs) -> float:
+        """The curvature towards ``target``: pure pursuit (the arc through it; the tightest
+        turn towards its side when it is behind), then the nearest of the baseline's arcs
+        that is clear at ``speed``, if any is."""
+        dx, dy = target.x - pose.x, target.y - pose.y
+        cos_t, sin_t = math.cos(pose.theta), math.sin(pose.theta)
+        ahead, left = cos_t * dx + sin_t * dy, -sin_t * dx + cos_t * dy
+        lo, hi = self.curvature_range
+        if ahead > 0.0:
+            wanted = 2.0 * left / (ahead * ahead + left * left)
+        else:
+            wanted = lo if left < 0.0 else hi
+        wanted = min(max(wanted, lo), hi)
+        if inputs.scan is None:
+            return wanted
+        arcs = self.baseline.curvatures
+        clear = self.baseline.free_paths(inputs.scan) >= self.arcs.need(speed)
+        if not clear.any():
+            return wanted
+        return float(arcs[clear][int(np.argmin(np.abs(arcs[clear] - wanted)))])
 
     def _freest(self, curvature: float, inputs: StepInputs) -> float:
         """The way to brake: the baseline's freest arc, nearest to ``curvature`` among equals.

@@ -134,19 +134,21 @@ class RouteCollector:
             self._offset_dropped = True
             events.append(CollectEvent.LANE_EDGE)
         driven = driven_curvature(inputs.imu, inputs.odometry)
+        applied = 0.0
         if decision.reason == "blocked":
             command, free = self._braking(decision, last, driven, inputs.scan)
             events.append(CollectEvent.PLANNER_BLOCKED)
         else:
-            applied = 0.0 if self._offset_dropped else offset
+            wanted = 0.0 if self._offset_dropped else offset
             command, free = self._perturbed(
-                decision, applied, speed, remaining, driven, inputs.scan, events
+                decision, wanted, speed, remaining, driven, inputs.scan, events
             )
+            applied = command.curvature - decision.curvature
         self._desired_speed = command.speed
         status = CollectStatus(
             "route",
             Command(target, decision.curvature + offset),
-            offset=command.curvature - decision.curvature,
+            offset=applied,
             free_path=free,
             events=tuple(events),
         )

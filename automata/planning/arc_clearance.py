@@ -28,9 +28,10 @@ from automata.planning.speed_profile import stopping_distance
 F64 = npt.NDArray[np.float64]
 
 _HORIZON_SLACK_M = 0.25  # looked for beyond what the fastest stop needs (as the baseline)
-# Arc sets whose geometry is kept: a random curvature is held for a whole hold period and a
-# perturbed planner arc repeats while the planner's choice does; building one costs ~0.1 ms.
-_CACHED_ARC_SETS = 64
+# Arc sets whose geometry is kept (least recently used out): a random curvature is held for a
+# whole hold and a perturbed planner arc repeats while the planner's choice and the driven
+# arc's grid cell do; building one costs ~0.1 ms, keeping one ~30 kB.
+_CACHED_ARC_SETS = 512
 BAND_ARCS = 5  # arcs checked from the driven to the commanded one (they cost as much as one)
 BAND_STEP = 0.02  # 1/m: the grid the driven ones are put on (the gyro's noise is below it)
 
@@ -106,13 +107,14 @@ class ArcClearance:
         if scan is None:
             return np.zeros(len(curvatures))
         key = tuple(float(c) for c in curvatures)
-        free_path = self._cache.get(key)
+        free_path = self._cache.pop(key, None)
         if free_path is None:
             if len(self._cache) >= _CACHED_ARC_SETS:
-                self._cache.clear()
-            free_path = self._cache[key] = FreePath(
+                del self._cache[next(iter(self._cache))]  # the least recently used
+            free_path = FreePath(
                 np.asarray(key), body=self._body, envelope=self._envelope, horizon=self.horizon
             )
+        self._cache[key] = free_path  # (re)inserted last: the most recently used
         x, y = self._points(scan)
         return free_path.compute(x, y)
 

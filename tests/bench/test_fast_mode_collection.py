@@ -5,8 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from automata.bench.fast import run_collection
+from automata.bench.experiment import CARROT_DISTANCE
+from automata.bench.fast import CollectionResult, bench_config, collection_config, run_collection
 from automata.learn.dataset import build_dataset
 from automata.record import schema
 from automata.record.reader import read_records
@@ -56,3 +58,71 @@ def test_collection_is_a_training_set_and_the_same_for_a_seed(tmp_path: Path) ->
     assert da.content_hash != dc.content_hash
     # The terrain shows: the achieved speed falls short of the commanded one on average.
     assert float(np.mean(da.command[:, 0] - da.desired[:, 0])) > 0.02
+
+
+# --- collecting as a user must: on a walled track ------------------------------------------
+
+WALLED_MINUTES = 2.0
+
+
+@pytest.fixture(scope="module")
+def route_collection(tmp_path_factory: pytest.TempPathFactory) -> CollectionResult:
+    return run_collection(
+        tmp_path_factory.mktemp("route"),
+        minutes=WALLED_MINUTES,
+        seed=5,
+        drive="route",
+        track="backyard",
+        carrot_distance=CARROT_DISTANCE,
+    )
+
+
+def test_route_collection_on_the_walled_track_touches_no_wall(
+    route_collection: CollectionResult,
+) -> None:
+    r = route_collection
+    assert r.sim_seconds == WALLED_MINUTES * 60.0
+    assert r.track == "backyard"
+    assert r.drive == "route"
+    assert r.failures == ()  # no wall touched (the simulator's failure check), never stuck
+    assert r.collisions == 0
+    assert r.counters is not None
+    assert r.counters.steps == r.commands
+    assert r.dropped == 0
+
+
+def test_a_route_collect_recording_is_a_training_set(route_collection: CollectionResult) -> None:
+    r = route_collection
+    counts: dict[str, int] = {}
+    for rec in read_records(r.files):
+        counts[rec.topic] = counts.get(rec.topic, 0) + 1
+    # Recorded like any collect recording, plus the baseline's u_B and the collector's state.
+    for topic in (schema.TOPIC_COMMAND_FINAL, schema.TOPIC_COMMAND_BASELINE, schema.TOPIC_COLLECT):
+        assert counts[topic] == r.commands
+    assert counts[schema.TOPIC_IMU] == r.imu_samples
+    data = build_dataset(r.files, split="none")
+    assert len(data) > 0.6 * r.commands  # the car drove most of the time
+    v, c = data.desired[:, 0], data.desired[:, 1]
+    assert v.max() > 1.6  # the random target speeds were driven ...
+    assert np.percentile(v, 10) < 0.8  # ... low as well as high
+    assert c.min() < -0.5  # both ways, past the gentle bends
+    assert c.max() > 1.0  # the track's tight turns and the perturbations on top
+
+
+def test_random_collection_on_the_walled_track_touches_no_wall(tmp_path: Path) -> None:
+    r = run_collection(tmp_path, minutes=1.0, seed=2, drive="random", track="indoor")
+    assert r.failures == ()
+    assert r.counters is not None
+    assert r.counters.arc_stops > 0  # the corridor blocked random arcs, and they were stopped
+    assert r.counters.geofence_returns > 0
+    data = build_dataset(r.files, split="none")
+    assert len(data) > 0.3 * r.commands
+    assert np.abs(data.command[:, 1]).max() > 0.8  # random curvatures, not only the route's
+
+
+def test_the_wall_free_field_still_collects_without_a_route() -> None:
+    cfg = collection_config(bench_config(), seed=1, out_dir=Path("unused"))
+    assert cfg.route.file is None  # no route, so no geofence: the shipped models' data
+    assert cfg.collect.drive == "random"
+    with pytest.raises(ValueError, match="needs a track"):
+        collection_config(bench_config(), seed=1, out_dir=Path("unused"), drive="route")

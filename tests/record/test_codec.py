@@ -31,6 +31,14 @@ SAMPLES = {
     "/command/baseline": Command(2.0, -0.5),
     "/command/final": Command(1.5, 0.25),
     "/supervisor": {"armed": True, "reason": "ok", "fallbacks": 3, "speed_limit": 2.5},
+    "/collect": {
+        "drive": "random",
+        "wanted_speed": 2.0,
+        "wanted_curvature": -0.4,
+        "offset": 0.0,
+        "free_path": 0.9,
+        "events": ["arc_blocked"],
+    },
 }
 
 
