@@ -86,11 +86,11 @@ def test_the_distance_geofence_turns_the_car_back_before_it_leaves(tmp_path: Pat
     # Straight random commands only, started 30 degrees off a straight route: without the
     # fence the car would leave for good. The fence: 2.0 m from the route, margin 0.8 m.
     cfg = random_config(tmp_path, speed_min=1.5, speed_max=1.5, curvature_max=0.0)
-    assert (cfg.collect.geofence_m, cfg.collect.geofence_margin) == (2.0, 0.8)
     step = CollectStep(cfg, seed=1)
     run = World(IdealCar(theta=math.radians(30))).run(step, 60.0)
     offsets = [abs(car.y) for _, car in run]
     assert max(offsets) < 2.0
+    assert (cfg.collect.geofence_m, cfg.collect.geofence_margin) == (2.0, 0.8)  # the defaults
     assert max(offsets) > 1.2  # it got near the fence (within the margin) ...
     assert min(offsets[len(offsets) // 2 :]) < 0.4  # ... and came back well inside
 

@@ -7,7 +7,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from wire_scenarios import BENCH, READY_TIMEOUT_S, car
+from wire_scenarios import BENCH, EVENT_TIMEOUT_S, READY_TIMEOUT_S, ROUTE, car, progress_along
 
 from automata.bench.wire import READY_LINE
 from automata.messages import Command, ImuSample, Odometry
@@ -53,3 +53,29 @@ def test_random_collect_writes_a_readable_recording(tmp_path: Path) -> None:
     last = finals[-1]
     assert isinstance(last, Command)
     assert last.speed == 0.0
+
+
+def test_route_collect_follows_the_route_and_records_the_collector(tmp_path: Path) -> None:
+    settings = {"collect.drive": "route", "collect.seed": "3", "status.interval": "0.2"}
+    with car(tmp_path / "bench", "collect", overrides=settings) as c:
+        c.proc.wait_for_line(READY_LINE, READY_TIMEOUT_S)
+        c.proc.wait_for_line(r"collect: route driving, seed 3", 1.0)
+        t0, d0 = c.now_ns(), c.world.distance
+        c.wait(lambda: c.world.distance >= d0 + 6.0, "6 m of route collection")
+        # The status line names the drive and what the collector did.
+        assert c.proc.wait_for_line(r"collect armed .*\| route", EVENT_TIMEOUT_S)
+        progress = progress_along(c.states_since(t0))
+        c.proc.send_signal(signal.SIGTERM)
+        assert c.proc.wait() == 0, c.proc.output
+        files = sorted(c.wire.recordings.glob("*.mcap"))
+    gained = progress[-1].distance - progress[0].distance
+    assert gained >= 4.0, f"only {gained:.2f} m along {ROUTE.name}"
+    # Perturbed, but it follows the route: the bench's lane is 0.3 - 0.12 m either side.
+    assert max(abs(p.cross_track) for p in progress) <= 0.5
+    records = list(read_records(files))
+    counts = Counter(r.topic for r in records)
+    assert counts[schema.TOPIC_COLLECT] == counts[schema.TOPIC_COMMAND_FINAL] > 40, counts
+    assert counts[schema.TOPIC_COMMAND_BASELINE] > 40, counts  # u_B, as `automata run` records
+    statuses = [r.message for r in records if r.topic == schema.TOPIC_COLLECT]
+    assert all(isinstance(m, dict) and m["drive"] == "route" for m in statuses)
+    assert any(isinstance(m, dict) and m["offset"] != 0.0 for m in statuses)  # perturbed
