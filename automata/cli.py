@@ -16,7 +16,10 @@ from collections.abc import Sequence
 # name -> (module, one-line help). The module is imported when the command's parser is built.
 COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("automata.runtime_cli", "drive autonomously (the systemd service runs this)"),
-    "collect": ("automata.runtime_cli", "joystick teleop with recording: training data"),
+    "collect": (
+        "automata.runtime_cli",
+        "data collection with recording: joystick, random or route drive",
+    ),
     "devices": ("automata.drivers.devices_cli", "probe every configured device and report"),
     "check-config": ("automata.config_cli", "validate a config file and print it resolved"),
     "train": ("automata.learn.cli", "train an IKD model from recordings (training box)"),

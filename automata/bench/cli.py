@@ -1,6 +1,7 @@
 """`automata bench ...`: the mocked car's commands (fast mode).
 
     automata bench experiment [--out DIR] [--json] [--laps N] [--quick] [--models DIR]
+                              [--collect-track T --collect-drive random|route]
     automata bench models --out DIR [--seed S] [--compare DIR]   collect + train: the models
     automata bench collect --out FILE --minutes M --seed S [--track T --drive random|route]
     automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
@@ -80,6 +81,24 @@ def _configure_experiment(p: argparse.ArgumentParser) -> None:
         "training",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_collect_where(p)
+
+
+def _add_collect_where(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--collect-track",
+        choices=("backyard", "indoor"),
+        default=None,
+        help="collect the training data on this track between its walls (default: the "
+        "wall-free field the shipped models were collected in)",
+    )
+    p.add_argument(
+        "--collect-drive",
+        choices=("random", "route"),
+        default="random",
+        help="how the collection drives on the track: random (collision check and geofence) "
+        "or route (the baseline at random speeds with curvature perturbations)",
+    )
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
@@ -88,6 +107,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
     cfg = ExperimentConfig.quick(args.seed) if args.quick else ExperimentConfig(seed=args.seed)
     try:
+        cfg = replace(cfg, collect_track=args.collect_track, collect_drive=args.collect_drive)
         if args.laps is not None:
             cfg = replace(cfg, laps=args.laps)
         if args.workers is not None:
@@ -136,12 +156,18 @@ def _configure_models(p: argparse.ArgumentParser) -> None:
         "(exit 1 if not)",
     )
     p.add_argument("--no-progress", action="store_true")
+    _add_collect_where(p)
 
 
 def _run_models(args: argparse.Namespace) -> int:
     from automata.bench.experiment import ExperimentConfig, collect, train_models
 
-    cfg = ExperimentConfig(seed=args.seed)
+    try:
+        cfg = ExperimentConfig(
+            seed=args.seed, collect_track=args.collect_track, collect_drive=args.collect_drive
+        )
+    except ValueError as e:
+        return _fail("models", str(e), 2)
     with tempfile.TemporaryDirectory(prefix="automata-collect-") as tmp:
         data = args.keep_data or Path(tmp)
         rec = collect(cfg, data, progress=not args.no_progress)

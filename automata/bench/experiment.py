@@ -2,7 +2,9 @@
 
 1. Collection: the random driver (v in [0, 3] m/s, c in [-1.35, 1.35] 1/m) for
    ``collect_minutes`` simulated minutes over the backyard terrain, split into
-   ``collect_sessions`` recordings driven in parallel (``fast.run_collection``).
+   ``collect_sessions`` recordings driven in parallel (``fast.run_collection``); or, with
+   ``collect_track``, on that track between its walls with ``collect_drive`` (random or route),
+   as a user must collect.
 2. Training: the learned and the ablation models with ``automata.learn`` from those recordings,
    exported as ``backyard_learned.onnx`` and ``backyard_ablation.onnx`` with their cards.
 3. Driving: the backyard track with baseline, ablation and learned at 1.6 to 2.5 m/s and the
@@ -35,7 +37,7 @@ import yaml
 from tqdm import tqdm
 
 from automata.bench import fast
-from automata.bench.fast import CollectionResult, LapResult, LapSpec
+from automata.bench.fast import CollectDrive, CollectionResult, LapResult, LapSpec, TrackName
 from automata.bench.report import (
     TrackSummary,
     format_markdown,
@@ -87,12 +89,19 @@ class ExperimentConfig:
     corridor_width: float = CORRIDOR_WIDTH
     carrot_distance: float = CARROT_DISTANCE
     workers: int = 2
+    # Where the training data are collected: None, the wall-free field with the random driver
+    # (how the shipped models were made); a track, between its walls as a user must, driven
+    # by ``collect_drive`` (random: collision check and geofence; route: the baseline).
+    collect_track: TrackName | None = None
+    collect_drive: CollectDrive = "random"
 
     def __post_init__(self) -> None:
         if self.laps < 1 or self.collect_sessions < 1 or self.workers < 1 or self.epochs < 1:
             raise ValueError("laps, collect_sessions, workers, epochs: must be >= 1")
         if not self.collect_minutes > 0.0:
             raise ValueError(f"collect_minutes: must be > 0, got {self.collect_minutes}")
+        if self.collect_drive == "route" and self.collect_track is None:
+            raise ValueError("collect_drive 'route' needs a collect_track (the route to follow)")
 
     @staticmethod
     def quick(seed: int = 0, workers: int = 1) -> ExperimentConfig:
@@ -202,8 +211,11 @@ def _init_worker(q: Any) -> None:
     _worker_queue = q
 
 
-def _collect_session(job: tuple[Path, float, int, int, int]) -> CollectionResult:
-    out_dir, minutes, seed, terrain_seed, session = job
+_CollectJob = tuple[Path, float, int, int, int, ExperimentConfig]
+
+
+def _collect_session(job: _CollectJob) -> CollectionResult:
+    out_dir, minutes, seed, terrain_seed, session, cfg = job
     last = [0.0]
 
     def report(t: float) -> None:
@@ -218,6 +230,10 @@ def _collect_session(job: tuple[Path, float, int, int, int]) -> CollectionResult
         terrain_seed=terrain_seed,
         prefix=f"collect-s{session}",
         progress=report,
+        drive=cfg.collect_drive,
+        track=cfg.collect_track,
+        corridor_width=cfg.corridor_width,
+        carrot_distance=None if cfg.collect_track is None else cfg.carrot_distance,
     )
     if _worker_queue is not None:
         _worker_queue.put(result.sim_seconds - last[0])
@@ -243,8 +259,8 @@ def collect(
     """Step 1: the recordings, ``collect_sessions`` of them, in parallel when workers allow."""
     out_dir.mkdir(parents=True, exist_ok=True)
     minutes = cfg.collect_minutes / cfg.collect_sessions
-    jobs = [
-        (out_dir, minutes, collection_seed(cfg.seed, k), cfg.seed, k)
+    jobs: list[_CollectJob] = [
+        (out_dir, minutes, collection_seed(cfg.seed, k), cfg.seed, k, cfg)
         for k in range(cfg.collect_sessions)
     ]
     bar = tqdm(

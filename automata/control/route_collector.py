@@ -10,13 +10,24 @@ beyond them, on the terrain the car will drive.
 
 The perturbation never shortens the stop: the perturbed arc's own free path (the planner's
 free-path function on the newest scan) must hold the stop at the speed commanded on it, which
-is the time-optimal speed within that free path, as the baseline computes it on its own arc.
-If it does not, the offset is halved, then quartered, and then dropped: the planner's own
-command drives. A blocked planner (no arc free for the stop) is never perturbed. The stop is
-driven from the arc the car is on (``driven_arc``: understeer and latency put it wide of the
-command at speed), so "its free path" is the shortest among the arcs from the driven one to
-the commanded one, and the planner's own command is slowed to it too: the collector drives
-the whole speed range, where the baseline alone runs wide into the walls.
+is the time-optimal speed within that free path, as the baseline computes it on its own arc,
+and no faster than the stop allows with the car's ``collect.reaction_time``. If it does not,
+the offset is halved, then quartered, and then dropped: the planner's own command drives.
+
+Three things the baseline alone does not do, because the collector drives the whole speed
+range in a corridor where the baseline's own stop rule put the car into the walls:
+
+- the stop is driven from the arc the car is on (``driven_arc``: latency and understeer put
+  it wide of the command at speed), so "its free path" is the shortest among the arcs from
+  the driven one (widened further) to the commanded one, and the planner's own command is
+  slowed to that too;
+- the planner settles a constant offset at about offset * carrot^2 / 2 beside the route, so
+  an offset that pushes the car further out once it is ``geofence_m - geofence_margin`` off
+  the route is dropped until the next hold;
+- a blocked planner (no arc free for the stop) is never perturbed, and brakes along the
+  freest arc nearest the one driven (the planner's own pick when every arc's free path is 0,
+  beside a wall, is its first: the hardest right).
+
 Pure: the time and the newest inputs are arguments; the seed fixes every draw.
 """
 

@@ -32,7 +32,9 @@ _HORIZON_SLACK_M = 0.25  # looked for beyond what the fastest stop needs (as the
 # whole hold and a perturbed planner arc repeats while the planner's choice and the driven
 # arc's grid cell do; building one costs ~0.1 ms, keeping one ~30 kB.
 _CACHED_ARC_SETS = 512
-BAND_ARCS = 5  # arcs checked from the driven to the commanded one (they cost as much as one)
+BAND_ARCS = 6  # arcs checked from the driven to the commanded one (they cost as much as one)
+# The share by which the driven arc is widened (made straighter) at the band's far end.
+BAND_WIDENING = 0.25
 BAND_STEP = 0.02  # 1/m: the grid the driven ones are put on (the gyro's noise is below it)
 
 
@@ -143,9 +145,12 @@ class ArcClearance:
         if driven is None:
             return self.free_path(commanded, scan)
         driven = min(max(driven, lo), hi)
+        # The car may yet run wider than it does now (understeer grows as it turns in).
+        wider = driven * (1.0 - BAND_WIDENING)
+        first, last = min(commanded, driven, wider), max(commanded, driven, wider)
         arcs = {commanded}
-        for k in range(BAND_ARCS - 1):
-            c = driven + (commanded - driven) * k / (BAND_ARCS - 1)
+        for k in range(BAND_ARCS):
+            c = first + (last - first) * k / (BAND_ARCS - 1)
             arcs.add(min(max(round(c / BAND_STEP) * BAND_STEP, lo), hi))
         return float(np.min(self.free_paths(sorted(arcs), scan)))
 

@@ -126,3 +126,13 @@ def test_the_wall_free_field_still_collects_without_a_route() -> None:
     assert cfg.collect.drive == "random"
     with pytest.raises(ValueError, match="needs a track"):
         collection_config(bench_config(), seed=1, out_dir=Path("unused"), drive="route")
+
+
+def test_the_experiment_can_collect_on_a_track_and_defaults_to_the_field() -> None:
+    from automata.bench.experiment import ExperimentConfig
+
+    default = ExperimentConfig()
+    assert (default.collect_track, default.collect_drive) == (None, "random")
+    ExperimentConfig(collect_track="indoor", collect_drive="route")
+    with pytest.raises(ValueError, match="needs a collect_track"):
+        ExperimentConfig(collect_drive="route")
