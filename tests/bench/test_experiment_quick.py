@@ -133,6 +133,17 @@ def test_cli_lap_and_collect(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert out.is_file()
     assert list(out.parent.iterdir()) == [out]  # no leftovers next to it
     assert main(["bench", "collect", "--out", str(out), "--minutes", "0.1", "--seed", "3"]) == 1
+    capsys.readouterr()
+    routed = tmp_path / "route.mcap"
+    walled = ["bench", "collect", "--out", str(routed), "--minutes", "0.2", "--seed", "3"]
+    assert main([*walled, "--track", "indoor", "--drive", "route", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["track"] == "indoor"
+    assert figures["drive"] == "route"
+    assert figures["collisions"] == 0
+    assert figures["samples"] > 0
+    assert figures["coverage_achieved"]["cells_covered"] > 0
+    assert main([*walled, "--drive", "route"]) == 2  # a route drive needs a track
     assert main(["bench", "lap", "--speed", "2.0", "--mode", "learned"]) == 2
 
 
