@@ -34,6 +34,15 @@ heartbeat:
   bind_host: 127.0.0.1      # FakeHeartbeat sends OPHB datagrams over loopback
   port: 5006                # the bench usually passes an ephemeral port instead
 
+collect:
+  # The simulated tracks are 1.0 m corridors (automata/bench/track.py): the random driver's
+  # fence hugs the route, with room for the car's half width to the walls.
+  curvature_perturbation: 0.5  # 1/m, route drive: added to the planner's curvature, +-
+  geofence_m: 0.3           # m from the route: 0.14 m of car and 0.06 m to spare to the walls
+  geofence_polygon: []      # no polygon: the corridor follows the route
+  geofence_margin: 0.12     # m: heading out within this of the fence, it steers back
+  reaction_time: 0.3        # s: the simulated car's 0.09 s latency and 0.2 s motor lag
+
 supervisor:
   lidar_blind_fraction: 0.5  # as the car: over half the beams ahead failing is a stop
   # BENCH ONLY: the mocked car has no operator to hold the deadman button, so the car arms
