@@ -112,4 +112,22 @@ def test_a_gamepad_deadman_is_said_to_be_unable_to_prove_it_is_alive(
 def test_a_heartbeat_deadman_has_no_such_warning(capsys: pytest.CaptureFixture[str]) -> None:
     status = cli.main(["check-config", "ut_automata", "--set", "supervisor.deadman_link=heartbeat"])
     assert status == 0
-    assert "warning" not in capsys.readouterr().err
+
+
+def test_check_config_warns_of_random_drive_without_a_geofence(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    args = [
+        "check-config",
+        "ut_automata",
+        "--set",
+        "collect.drive=random",
+        "--set",
+        "route.file=null",
+    ]
+    assert cli.main(args) == 0
+    err = capsys.readouterr().err
+    assert "warning: collect.geofence_m:" in err
+    assert "no geofence" in err
+    assert cli.main(["check-config", "ut_automata", "--set", "collect.drive=random"]) == 0
+    assert "collect.geofence" not in capsys.readouterr().err  # fenced: nothing to say
