@@ -7,7 +7,15 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from wire_scenarios import BENCH, EVENT_TIMEOUT_S, READY_TIMEOUT_S, ROUTE, car, progress_along
+from wire_scenarios import (
+    BENCH,
+    EVENT_TIMEOUT_S,
+    READY_TIMEOUT_S,
+    ROUTE,
+    car,
+    progress_along,
+    states_since,
+)
 
 from automata.bench.wire import READY_LINE
 from automata.messages import Command, ImuSample, Odometry
@@ -64,7 +72,7 @@ def test_route_collect_follows_the_route_and_records_the_collector(tmp_path: Pat
         c.wait(lambda: c.world.distance >= d0 + 6.0, "6 m of route collection")
         # The status line names the drive and what the collector did.
         assert c.proc.wait_for_line(r"collect armed .*\| route", EVENT_TIMEOUT_S)
-        progress = progress_along(c.states_since(t0))
+        progress = progress_along(states_since(c, t0))
         c.proc.send_signal(signal.SIGTERM)
         assert c.proc.wait() == 0, c.proc.output
         files = sorted(c.wire.recordings.glob("*.mcap"))
