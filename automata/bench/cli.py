@@ -27,6 +27,8 @@ from pathlib import Path
 from automata.config import ConfigError
 
 DEFAULT_OUT = Path("bench-experiment")  # relative to where the command is typed
+# fast.TRACKS' names (a test keeps them equal): not imported, fast pulls in the whole runtime.
+TRACK_CHOICES = ("backyard", "indoor", "hall")
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,13 +84,19 @@ def _configure_experiment(p: argparse.ArgumentParser) -> None:
         "training",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--no-hall",
+        action="store_true",
+        help="skip the harder unseen track (hall: wet tile under two turns; its own "
+        "collection, training and laps)",
+    )
     _add_collect_where(p)
 
 
 def _add_collect_where(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--collect-track",
-        choices=("backyard", "indoor"),
+        choices=TRACK_CHOICES,
         default=None,
         help="collect the training data on this track between its walls (default: the "
         "wall-free field the shipped models were collected in)",
@@ -109,6 +117,8 @@ def _run_experiment(args: argparse.Namespace) -> int:
     cfg = ExperimentConfig.quick(args.seed) if args.quick else ExperimentConfig(seed=args.seed)
     try:
         cfg = replace(cfg, collect_track=args.collect_track, collect_drive=args.collect_drive)
+        if args.no_hall:
+            cfg = replace(cfg, hall=False)
         if args.laps is not None:
             cfg = replace(cfg, laps=args.laps)
         if args.workers is not None:
@@ -240,7 +250,7 @@ def _configure_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--terrain-seed", type=int, default=0)
     p.add_argument(
         "--track",
-        choices=("backyard", "indoor"),
+        choices=TRACK_CHOICES,
         default=None,
         help="collect on this track between its walls, as a user must (default: the "
         "wall-free field the shipped models were collected in)",
@@ -339,7 +349,7 @@ def _configure_lap(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("baseline", "ablation", "learned"), default="baseline")
     p.add_argument("--speed", type=float, required=True, help="target speed, m/s")
     p.add_argument("--model", type=Path, default=None, help="the ONNX model (ablation, learned)")
-    p.add_argument("--track", choices=("backyard", "indoor"), default="backyard")
+    p.add_argument("--track", choices=TRACK_CHOICES, default="backyard")
     p.add_argument("--seed", type=int, default=0, help="the experiment's seed")
     p.add_argument("--trial", type=int, default=0, help="which lap of the setting")
     p.add_argument("--json", action="store_true")
@@ -536,7 +546,7 @@ def _run_faults(args: argparse.Namespace) -> int:
 
 VERBS: dict[str, Verb] = {
     "experiment": Verb(
-        "the paper's experiment: collect, train, drive 300 + 100 laps, report",
+        "the paper's experiment: collect, train, drive 300 + 100 laps (+ the hall's 150), report",
         _configure_experiment,
         _run_experiment,
     ),

@@ -12,8 +12,15 @@
    setting, every lap seeded (``lap_seed``); the laps are spread over ``workers`` processes.
    Lap k of a setting has the same seed and terrain for every controller, so the controllers
    are compared on the same ground and the same noise.
-4. Report: the failed-turn tables next to the paper's, success rates, cross-track error
-   (``report``) and the figures (``plots``), written under the output directory.
+4. The harder unseen track (``hall``, issue 12 part 5; off with ``hall=False``): concrete with
+   wet tile under two turns, smooth but slippery, so the IMU reads easy ground where the car
+   turns least. Driven with ``hall_modes`` and the backyard models at ``hall_speeds``; then
+   ``hall_collect_minutes`` of ``drive: route`` collection on that track itself train its own
+   model (``hall_learned.onnx``, next to the backyard ones), which drives it as
+   ``hall_<mode>`` for each of ``hall_own_modes``. The same lap seeds for every controller.
+5. Report: the failed-turn tables next to the paper's, success rates, cross-track error, on
+   the hall the failure ratio against the baseline beside the paper's unseen-terrain one
+   (``report``), and the figures (``plots``), written under the output directory.
 
 The planner's carrot distance and the corridor width are the experiment's difficulty knobs;
 how they were chosen is in ``CARROT_DISTANCE``'s comment and ``automata.bench.track``.
@@ -60,7 +67,13 @@ from automata.control.model_interface import ModelKind
 CARROT_DISTANCE: Final = 1.3
 LEARNED_FILE: Final = "backyard_learned.onnx"
 ABLATION_FILE: Final = "backyard_ablation.onnx"
-_TRACK_IDS: Final = {"backyard": 1, "indoor": 2}
+HALL: Final = "hall"
+"""The harder unseen track's name (fast.TRACKS): the prefix of its own model and controllers."""
+# The hall's speeds: its baseline (3 laps per speed, seed 0) failed 1 of 15 turns at 1.6 m/s
+# and 6 of 15 from 2.2 m/s (T2 and T4, the wet-tile turns, in every lap; T1, T3, T5 never), so
+# 1.6-2.4 m/s spans clean to saturated; 0.2 m/s apart, five speeds like the paper's unseen test.
+HALL_SPEEDS: Final = (1.6, 1.8, 2.0, 2.2, 2.4)
+_TRACK_IDS: Final = {"backyard": 1, "indoor": 2, "hall": 3}
 _COLLECT_SEED_TAG: Final = 99  # keeps the collection's seeds apart from the laps'
 _PROGRESS_EVERY_S: Final = 10.0  # simulated seconds between a collection's progress reports
 _POLL_S: Final = 0.2  # how often the parent looks at the workers' progress queue
@@ -94,6 +107,14 @@ class ExperimentConfig:
     # by ``collect_drive`` (random: collision check and geofence; route: the baseline).
     collect_track: TrackName | None = None
     collect_drive: CollectDrive = "random"
+    # The harder unseen track (module docstring, step 4). It adds about a third to the full
+    # run's time (its laps, a collection and a training), hence the switch.
+    hall: bool = True
+    hall_speeds: tuple[float, ...] = HALL_SPEEDS
+    hall_modes: tuple[Mode, ...] = ("baseline", "learned")  # with the backyard models
+    hall_own_modes: tuple[Mode, ...] = ("learned",)  # with the hall's own model: hall_<mode>
+    hall_collect_minutes: float = 10.0  # drive: route on the hall, for its own model
+    hall_collect_sessions: int = 2
 
     def __post_init__(self) -> None:
         if self.laps < 1 or self.collect_sessions < 1 or self.workers < 1 or self.epochs < 1:
@@ -102,6 +123,10 @@ class ExperimentConfig:
             raise ValueError(f"collect_minutes: must be > 0, got {self.collect_minutes}")
         if self.collect_drive == "route" and self.collect_track is None:
             raise ValueError("collect_drive 'route' needs a collect_track (the route to follow)")
+        if self.hall_collect_sessions < 1 or not self.hall_collect_minutes > 0.0:
+            raise ValueError("hall_collect_sessions: must be >= 1, hall_collect_minutes: > 0")
+        if "baseline" in self.hall_own_modes:
+            raise ValueError("hall_own_modes: the baseline uses no model (put it in hall_modes)")
 
     @staticmethod
     def quick(seed: int = 0, workers: int = 1) -> ExperimentConfig:
@@ -115,23 +140,31 @@ class ExperimentConfig:
             laps=1,
             backyard_speeds=(1.6, 2.5),
             indoor_speeds=(2.8,),
+            hall_speeds=(2.2,),
+            hall_collect_minutes=1.0,
+            hall_collect_sessions=1,
             workers=workers,
         )
 
 
 @dataclass(frozen=True, slots=True)
 class Models:
-    """The two trained backyard models."""
+    """The two models trained on one track's data (the backyard's unless named otherwise)."""
 
     learned: Path
     ablation: Path
 
     @staticmethod
-    def in_dir(directory: Path) -> Models:
-        return Models(directory / LEARNED_FILE, directory / ABLATION_FILE)
+    def in_dir(directory: Path, track: str = "backyard") -> Models:
+        """``<track>_learned.onnx`` and ``<track>_ablation.onnx`` in ``directory``."""
+        return Models(directory / f"{track}_learned.onnx", directory / f"{track}_ablation.onnx")
 
     def for_mode(self, mode: str) -> Path | None:
-        return {"learned": self.learned, "ablation": self.ablation}.get(mode)
+        """The model a mode drives: none for the baseline, the ablation's for the ablation,
+        the learned one for any other mode (each that reads the IMU is the learned model's)."""
+        if mode == "baseline":
+            return None
+        return self.ablation if mode == "ablation" else self.learned
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,10 +188,12 @@ class ExperimentResult:
     summaries: dict[str, TrackSummary]
     phases: dict[str, float]  # wall seconds per phase
     files: tuple[Path, ...] = field(default=())
+    hall_model: Path | None = None  # the model trained on the hall's own collection
+    hall_training: TrainingReport | None = None  # None: not trained in this run
 
     @property
     def laps_per_second(self) -> float:
-        driving = self.phases.get("drive_backyard", 0.0) + self.phases.get("drive_indoor", 0.0)
+        driving = sum(v for k, v in self.phases.items() if k.startswith("drive_"))
         return len(self.laps) / driving if driving > 0 else math.nan
 
 
@@ -168,22 +203,57 @@ def lap_seed(seed: int, track: str, speed: float, trial: int) -> int:
     return int(ss.generate_state(1)[0])
 
 
-def collection_seed(seed: int, session: int) -> int:
-    ss = np.random.SeedSequence([seed, _COLLECT_SEED_TAG, session])
+def collection_seed(seed: int, session: int, track: str | None = None) -> int:
+    """A collection session's seed; the backyard's (``track`` None) as the shipped models had."""
+    tags = [seed, _COLLECT_SEED_TAG, session]
+    if track is not None:
+        tags.append(_TRACK_IDS[track])
+    ss = np.random.SeedSequence(tags)
     return int(ss.generate_state(1)[0])
 
 
-def lap_specs(cfg: ExperimentConfig, models: Models) -> dict[str, list[LapSpec]]:
-    """Every lap of the experiment, per track, slowest settings first (they take longest)."""
+def own_label(track: str, mode: str) -> str:
+    """The controller a track's own model drives as, in its table: ``hall_learned``."""
+    return f"{track}_{mode}"
+
+
+def hall_controllers(cfg: ExperimentConfig) -> tuple[str, ...]:
+    """The hall table's controllers: ``hall_modes``, then ``hall_<mode>`` per own mode."""
+    return (*cfg.hall_modes, *(own_label(HALL, m) for m in cfg.hall_own_modes))
+
+
+# A controller of a track's table: its mode, the model it drives, its label (None: the mode).
+_Driver = tuple[Mode, Path | None, str | None]
+
+
+def lap_specs(
+    cfg: ExperimentConfig, models: Models, hall_models: Models | None = None
+) -> dict[str, list[LapSpec]]:
+    """Every lap of the experiment, per track, slowest settings first (they take longest).
+
+    The hall's laps are there when ``cfg.hall``; those of its own model only with
+    ``hall_models`` (they exist once its collection is trained)."""
     out: dict[str, list[LapSpec]] = {}
-    for track, speeds, modes in (
-        ("backyard", cfg.backyard_speeds, cfg.backyard_modes),
-        ("indoor", cfg.indoor_speeds, cfg.indoor_modes),
-    ):
+
+    def with_models(modes: Iterable[Mode]) -> list[_Driver]:
+        return [(m, models.for_mode(m), None) for m in modes]
+
+    plan: list[tuple[str, Sequence[float], list[_Driver]]] = [
+        ("backyard", cfg.backyard_speeds, with_models(cfg.backyard_modes)),
+        ("indoor", cfg.indoor_speeds, with_models(cfg.indoor_modes)),
+    ]
+    if cfg.hall:
+        drivers = with_models(cfg.hall_modes)
+        if hall_models is not None:
+            drivers += [
+                (m, hall_models.for_mode(m), own_label(HALL, m)) for m in cfg.hall_own_modes
+            ]
+        plan.append((HALL, cfg.hall_speeds, drivers))
+    for track, speeds, drivers in plan:
         specs = []
         for v in speeds:
             for trial in range(cfg.laps):
-                for mode in modes:
+                for mode, model, label in drivers:
                     specs.append(
                         LapSpec(
                             track=track,  # type: ignore[arg-type]
@@ -192,9 +262,10 @@ def lap_specs(cfg: ExperimentConfig, models: Models) -> dict[str, list[LapSpec]]
                             trial=trial,
                             seed=lap_seed(cfg.seed, track, v, trial),
                             terrain_seed=cfg.seed,
-                            model=models.for_mode(mode),
+                            model=model,
                             corridor_width=cfg.corridor_width,
                             carrot_distance=cfg.carrot_distance,
+                            label=label,
                         )
                     )
         out[track] = specs
@@ -211,11 +282,20 @@ def _init_worker(q: Any) -> None:
     _worker_queue = q
 
 
-_CollectJob = tuple[Path, float, int, int, int, ExperimentConfig]
+@dataclass(frozen=True, slots=True)
+class _CollectJob:
+    out_dir: Path
+    minutes: float
+    seed: int
+    terrain_seed: int
+    prefix: str
+    drive: CollectDrive
+    track: TrackName | None
+    corridor_width: float
+    carrot_distance: float | None
 
 
 def _collect_session(job: _CollectJob) -> CollectionResult:
-    out_dir, minutes, seed, terrain_seed, session, cfg = job
     last = [0.0]
 
     def report(t: float) -> None:
@@ -224,16 +304,16 @@ def _collect_session(job: _CollectJob) -> CollectionResult:
             last[0] = t
 
     result = fast.run_collection(
-        out_dir,
-        minutes=minutes,
-        seed=seed,
-        terrain_seed=terrain_seed,
-        prefix=f"collect-s{session}",
+        job.out_dir,
+        minutes=job.minutes,
+        seed=job.seed,
+        terrain_seed=job.terrain_seed,
+        prefix=job.prefix,
         progress=report,
-        drive=cfg.collect_drive,
-        track=cfg.collect_track,
-        corridor_width=cfg.corridor_width,
-        carrot_distance=None if cfg.collect_track is None else cfg.carrot_distance,
+        drive=job.drive,
+        track=job.track,
+        corridor_width=job.corridor_width,
+        carrot_distance=job.carrot_distance,
     )
     if _worker_queue is not None:
         _worker_queue.put(result.sim_seconds - last[0])
@@ -257,20 +337,59 @@ def collect(
     cfg: ExperimentConfig, out_dir: Path, *, progress: bool = False
 ) -> list[CollectionResult]:
     """Step 1: the recordings, ``collect_sessions`` of them, in parallel when workers allow."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    minutes = cfg.collect_minutes / cfg.collect_sessions
-    jobs: list[_CollectJob] = [
-        (out_dir, minutes, collection_seed(cfg.seed, k), cfg.seed, k, cfg)
+    track = cfg.collect_track
+    jobs = [
+        _CollectJob(
+            out_dir,
+            cfg.collect_minutes / cfg.collect_sessions,
+            collection_seed(cfg.seed, k),
+            cfg.seed,
+            f"collect-s{k}",
+            cfg.collect_drive,
+            track,
+            cfg.corridor_width,
+            None if track is None else cfg.carrot_distance,
+        )
         for k in range(cfg.collect_sessions)
     ]
+    return _collect_jobs(jobs, cfg.workers, "collect", progress)
+
+
+def collect_hall(
+    cfg: ExperimentConfig, out_dir: Path, *, progress: bool = False
+) -> list[CollectionResult]:
+    """Step 4's data: ``hall_collect_minutes`` of ``drive: route`` on the hall itself, as a
+    user would collect on their own track (seeds apart from the backyard collection's)."""
+    jobs = [
+        _CollectJob(
+            out_dir,
+            cfg.hall_collect_minutes / cfg.hall_collect_sessions,
+            collection_seed(cfg.seed, k, HALL),
+            cfg.seed,
+            f"{HALL}-s{k}",
+            "route",
+            HALL,
+            cfg.corridor_width,
+            cfg.carrot_distance,
+        )
+        for k in range(cfg.hall_collect_sessions)
+    ]
+    return _collect_jobs(jobs, cfg.workers, f"collect {HALL}", progress)
+
+
+def _collect_jobs(
+    jobs: Sequence[_CollectJob], workers: int, desc: str, progress: bool
+) -> list[CollectionResult]:
+    for job in jobs:
+        job.out_dir.mkdir(parents=True, exist_ok=True)
     bar = tqdm(
-        total=round(cfg.collect_minutes * 60.0),
-        desc="collect",
+        total=round(sum(j.minutes for j in jobs) * 60.0),
+        desc=desc,
         unit="sim s",
         disable=not progress,
     )
     try:
-        workers = min(cfg.workers, len(jobs))
+        workers = min(workers, len(jobs))
         if workers == 1:
             results = []
             for job in jobs:
@@ -309,8 +428,11 @@ def train_models(
     epochs: int,
     patience: int,
     progress: bool = False,
+    kinds: Sequence[ModelKind] = ("learned", "ablation"),
+    track: str = "backyard",
 ) -> TrainingReport:
-    """Step 2: both models from the recordings, exported and verified, with their cards."""
+    """Step 2: the models (both kinds unless told) from the recordings, exported and verified,
+    with their cards, as ``<track>_<kind>.onnx`` in ``out_dir``."""
     # The training box's modules import torch: only here, not when the bench drives a lap.
     from automata.learn import checkpoint
     from automata.learn.dataset import build_dataset
@@ -319,10 +441,9 @@ def train_models(
 
     ds = build_dataset(files)
     tc = TrainConfig(max_epochs=epochs, patience=patience, seed=seed)
-    kinds: tuple[ModelKind, ...] = ("learned", "ablation")
     results: dict[str, TrainResult] = {k: train(k, ds, tc, progress=progress) for k in kinds}
     table = {k: dataclasses.asdict(v) for k, v in validation_table(ds, results).items()}
-    models = Models.in_dir(out_dir)
+    models = Models.in_dir(out_dir, track)
     out_dir.mkdir(parents=True, exist_ok=True)
     va = ds.val_index
     for kind, r in results.items():
@@ -378,7 +499,8 @@ def run_experiment(
     progress: bool = False,
     log: Callable[[str], None] | None = None,
 ) -> ExperimentResult:
-    """All four steps (the first two skipped when ``models`` are given); files under ``out``."""
+    """Every step (collection and training skipped when ``models`` are given); files under
+    ``out``. The hall's own model is trained unless ``models``' directory has one."""
     say = log or (lambda _: None)
     out.mkdir(parents=True, exist_ok=True)
     phases: dict[str, float] = {}
@@ -409,8 +531,19 @@ def run_experiment(
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no such model (train it, or pass --models DIR)")
 
+    hall_models: Models | None = None
+    hall_training = None
+    if cfg.hall and cfg.hall_own_modes:
+        # Beside the backyard models if they have it there; else trained into out/models
+        # (never into a directory of given models).
+        hall_models = Models.in_dir(models.learned.parent, HALL)
+        needed = {hall_models.for_mode(m) for m in cfg.hall_own_modes}
+        if not all(p is not None and p.is_file() for p in needed):
+            hall_training = _train_hall(cfg, out, out / "models", phases, say, progress)
+            hall_models = hall_training.models
+
     laps: list[LapResult] = []
-    for track, specs in lap_specs(cfg, models).items():
+    for track, specs in lap_specs(cfg, models, hall_models).items():
         t0 = time.perf_counter()
         laps += drive(specs, cfg.workers, desc=f"{track} laps", progress=progress)
         phases[f"drive_{track}"] = time.perf_counter() - t0
@@ -421,13 +554,59 @@ def run_experiment(
         "backyard": _summary(laps, "backyard", cfg.backyard_speeds, cfg.backyard_modes, cfg),
         "indoor": _summary(laps, "indoor", cfg.indoor_speeds, cfg.indoor_modes, cfg),
     }
-    result = ExperimentResult(cfg, out, models, training, tuple(laps), summaries, phases)
+    if cfg.hall:
+        summaries[HALL] = _summary(laps, HALL, cfg.hall_speeds, hall_controllers(cfg), cfg)
+    result = ExperimentResult(
+        cfg,
+        out,
+        models,
+        training,
+        tuple(laps),
+        summaries,
+        phases,
+        hall_model=None if hall_models is None else hall_models.learned,
+        hall_training=hall_training,
+    )
     written = write_outputs(result)
     phases["report"] = time.perf_counter() - t0
     phases["total"] = time.perf_counter() - t_all
     result = dataclasses.replace(result, files=tuple(written))
     (out / "results.json").write_text(json.dumps(to_json_all(result), indent=1) + "\n")
     return result
+
+
+def _train_hall(
+    cfg: ExperimentConfig,
+    out: Path,
+    models_dir: Path,
+    phases: dict[str, float],
+    say: Callable[[str], None],
+    progress: bool,
+) -> TrainingReport:
+    """The hall's own model: its ``drive: route`` collection, trained as the backyard's."""
+    t0 = time.perf_counter()
+    rec = collect_hall(cfg, out / f"{HALL}_collection", progress=progress)
+    phases[f"{HALL}_collect"] = time.perf_counter() - t0
+    touched = sum(r.collisions for r in rec)
+    say(
+        f"{HALL}: collected {sum(r.sim_seconds for r in rec) / 60:.1f} simulated minutes of "
+        f"drive: route ({touched} walls touched) in {phases[f'{HALL}_collect']:.1f} s"
+    )
+    t0 = time.perf_counter()
+    kinds = sorted({"ablation" if m == "ablation" else "learned" for m in cfg.hall_own_modes})
+    report = train_models(
+        [f for r in rec for f in r.files],
+        models_dir,
+        seed=cfg.seed,
+        epochs=cfg.epochs,
+        patience=cfg.patience,
+        progress=progress,
+        kinds=kinds,  # type: ignore[arg-type]
+        track=HALL,
+    )
+    phases[f"{HALL}_train"] = time.perf_counter() - t0
+    say(f"{HALL}: trained on {report.samples} samples in {phases[f'{HALL}_train']:.1f} s")
+    return report
 
 
 def _summary(
@@ -491,6 +670,7 @@ def to_json_all(result: ExperimentResult) -> dict[str, Any]:
     backyard = [r for r in result.laps if r.track == "backyard"]
     drive_backyard = result.phases.get("drive_backyard", math.nan)
     training = result.training
+    hall_training = result.hall_training
     out: dict[str, Any] = _clean(
         {
             "tracks": {name: to_json(s) for name, s in result.summaries.items()},
@@ -508,6 +688,17 @@ def to_json_all(result: ExperimentResult) -> dict[str, Any]:
                 "samples": None if training is None else training.samples,
                 "validation_rmse": None if training is None else training.validation_rmse,
                 "epochs_run": None if training is None else training.epochs_run,
+                HALL: None
+                if result.hall_model is None
+                else {
+                    "learned": result.hall_model,
+                    "trained": hall_training is not None,
+                    "data_hash": None if hall_training is None else hall_training.data_hash,
+                    "samples": None if hall_training is None else hall_training.samples,
+                    "validation_rmse": None
+                    if hall_training is None
+                    else hall_training.validation_rmse,
+                },
             },
             "out": result.out,
         }

@@ -31,7 +31,7 @@ import numpy.typing as npt
 from automata import config as config_mod
 from automata.bench.failures import Failure
 from automata.bench.simulator import SimConfig, Simulator
-from automata.bench.terrain import BACKYARD, INDOOR, Terrain, TerrainLayout
+from automata.bench.terrain import BACKYARD, HALL, INDOOR, Terrain, TerrainLayout
 from automata.bench.track import TRACKS_DIR, Track, load_track
 from automata.config import Config
 from automata.control.collect_status import CollectCounters
@@ -58,7 +58,7 @@ _RECORD_BACKLOG: Final = _RECORD_QUEUE // 4
 _RECORD_WAIT_S: Final = 30.0  # the writer drains 16 000 records in well under a second
 _RECORD_FLUSH_S: Final = 0.05  # chunk flush interval while collecting: short waits above
 
-TrackName = Literal["backyard", "indoor"]
+TrackName = Literal["backyard", "indoor", "hall"]
 
 
 class FastModeError(RuntimeError):
@@ -77,6 +77,8 @@ class TrackSetup:
 TRACKS: Final[dict[str, TrackSetup]] = {
     "backyard": TrackSetup("backyard", TRACKS_DIR / "backyard_8turn.yaml", BACKYARD),
     "indoor": TrackSetup("indoor", TRACKS_DIR / "indoor_4turn.yaml", INDOOR),
+    # The harder unseen track: low vibration but poor grip under two of its turns.
+    "hall": TrackSetup("hall", TRACKS_DIR / "hall_5turn.yaml", HALL),
 }
 
 
@@ -112,7 +114,7 @@ class LapResult:
     """One lap: its setting, failures, cross-track error and a 10 Hz trace of the true path."""
 
     track: str
-    mode: str
+    mode: str  # the controller: LapSpec.label, or its mode
     speed: float
     trial: int
     seed: int
@@ -228,6 +230,9 @@ class LapSpec:
     corridor_width: float = 1.0
     carrot_distance: float | None = None  # None: the bench config's
     sim: SimConfig = field(default_factory=SimConfig)
+    # The controller's name in the tables (LapResult.mode) when not the mode's: a mode driven
+    # with another model, e.g. "hall_learned" (the learned mode, the hall's own model).
+    label: str | None = None
 
 
 def lap_config(spec: LapSpec, base: Config | None = None) -> Config:
@@ -303,7 +308,7 @@ def run_lap(
     model_steps = controller.policy.counters().model - before
     return LapResult(
         track=spec.track,
-        mode=spec.mode,
+        mode=spec.mode if spec.label is None else spec.label,
         speed=spec.speed,
         trial=spec.trial,
         seed=spec.seed,

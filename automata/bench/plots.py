@@ -22,7 +22,12 @@ from automata.bench.fast import LapResult
 from automata.bench.report import TrackSummary, speed_key
 from automata.bench.track import Track
 
-COLOURS: Final = {"baseline": "tab:red", "ablation": "tab:orange", "learned": "tab:blue"}
+COLOURS: Final = {
+    "baseline": "tab:red",
+    "ablation": "tab:orange",
+    "learned": "tab:blue",
+    "hall_learned": "tab:green",  # the hall's own model (experiment.own_label)
+}
 DPI: Final = 80  # small files: the README commits one
 _CIRCLE_AREA = 40.0  # points^2 per failed lap at a turn (10 failed laps: 0.4 m across)
 _CIRCLE_SPACING_M = 0.35  # the controllers' circles side by side at a turn

@@ -75,6 +75,18 @@ PAPER: Final[dict[str, dict[str, Any]]] = {
 PAPER_KEY: Final = {"backyard": "seen", "indoor": "unseen"}
 """Which of the paper's experiments each bench track stands in for."""
 
+RATIO_REFERENCE: Final = {"hall": "unseen"}
+"""Tracks whose tables show each controller's failed turns against the baseline's, beside the
+paper's learned/baseline ratio of this experiment (unseen: 26 / 101 = 0.257). The hall has
+its own turns, so only that ratio compares, not a table."""
+
+
+def paper_failure_ratio(key: str) -> float:
+    """The paper's learned/baseline failed-turn ratio in one experiment ("seen", "unseen")."""
+    paper = PAPER[key]
+    base = sum(sum(r) for r in paper["baseline"])
+    return sum(sum(r) for r in paper["learned"]) / base
+
 
 @dataclass(frozen=True, slots=True)
 class ControllerSummary:
@@ -143,6 +155,20 @@ class TrackSummary:
             return None
         table = [rows[v] for v in self.speeds]
         return table if all(len(r) == len(self.turns) for r in table) else None
+
+    @property
+    def paper_ratio(self) -> float | None:
+        """The paper's learned/baseline ratio this track's ratios compare with, if any."""
+        key = RATIO_REFERENCE.get(self.track)
+        return None if key is None else paper_failure_ratio(key)
+
+    def failure_ratio(self, mode: str) -> float | None:
+        """``mode``'s failed turns over the baseline's (None: no baseline here, or it never
+        failed)."""
+        base = self.controllers.get("baseline")
+        if base is None or base.failed_turns == 0:
+            return None
+        return self.controllers[mode].failed_turns / base.failed_turns
 
     def paper_success_rate(self, mode: str) -> float | None:
         """The paper's success rate over this summary's speeds (at all of the paper's speeds,
@@ -239,14 +265,20 @@ def to_json(s: TrackSummary) -> dict[str, Any]:
                 "failure_rate_per_speed": c.failure_rate_per_speed(),
                 "failure_rate_per_turn": c.failure_rate_per_turn(),
                 "paper_failed_turns": s.paper_table(mode),
+                "failure_ratio": s.failure_ratio(mode),
             }
             for mode, c in s.controllers.items()
         },
+        "paper_failure_ratio": s.paper_ratio,
     }
 
 
 def _pct(x: float | None) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{100.0 * x:.1f}%"
+
+
+def _ratio(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3f}"
 
 
 def format_text(s: TrackSummary) -> str:
@@ -265,25 +297,42 @@ def format_text(s: TrackSummary) -> str:
                 text += " " + "".join(f"{n:>3}" for n in paper[i]) + f" {sum(paper[i]):>3}"
             lines.append(text)
     lines.append("")
-    lines.append(f"  {'controller':<10} {'success':>8} {'paper':>7} {'xte m':>7} {'model':>6}")
+    ratio = s.paper_ratio
+    name_w = max(10, *(len(m) for m in s.controllers))
+    rates = f"  {'controller':<{name_w}} {'success':>8} {'paper':>7} {'xte m':>7} {'model':>6}"
+    lines.append(rates + (f" {'/base':>6}" if ratio is not None else ""))
     for mode, c in s.controllers.items():
-        lines.append(
-            f"  {mode:<10} {_pct(c.success_rate):>8} {_pct(c.paper_success_rate):>7} "
+        line = (
+            f"  {mode:<{name_w}} {_pct(c.success_rate):>8} {_pct(c.paper_success_rate):>7} "
             f"{c.cross_track_mean:7.3f} {_pct(c.model_share):>6}"
         )
+        lines.append(line + (f" {_ratio(s.failure_ratio(mode)):>6}" if ratio is not None else ""))
+    if ratio is not None:
+        key = RATIO_REFERENCE[s.track]
+        lines.append(f"  /base: failed turns against the baseline's; paper ({key}): {ratio:.3f}")
     return "\n".join(lines)
 
 
 def format_markdown(s: TrackSummary) -> str:
     """The same as ``format_text`` as Markdown tables (for the README)."""
     out = [f"### {s.track}: failed turns out of {s.laps_per_setting} laps per speed", ""]
-    out.append("| controller | success | paper | mean cross-track error | model used |")
-    out.append("|---|---:|---:|---:|---:|")
-    for mode, c in s.controllers.items():
+    ratio = s.paper_ratio
+    if ratio is None:
+        out.append("| controller | success | paper | mean cross-track error | model used |")
+        out.append("|---|---:|---:|---:|---:|")
+    else:
+        key = RATIO_REFERENCE[s.track]
         out.append(
+            "| controller | success | paper | mean cross-track error | model used | "
+            f"failed turns / baseline's (paper, {key}: {ratio:.3f}) |"
+        )
+        out.append("|---|---:|---:|---:|---:|---:|")
+    for mode, c in s.controllers.items():
+        line = (
             f"| {mode} | {_pct(c.success_rate)} | {_pct(c.paper_success_rate)} | "
             f"{c.cross_track_mean:.3f} m | {_pct(c.model_share)} |"
         )
+        out.append(line + (f" {_ratio(s.failure_ratio(mode))} |" if ratio is not None else ""))
     for mode, c in s.controllers.items():
         paper = s.paper_table(mode)
         out += ["", f"**{mode}** (bench" + (" \\| paper)" if paper else ")"), ""]

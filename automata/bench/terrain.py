@@ -63,6 +63,12 @@ MATERIALS: dict[str, Ground] = {
     "grass": Ground(0.060, 0.78, 0.09, 0.50, 0.03, 0.06, 16.0, 0.0),
     "mud": Ground(0.090, 0.62, 0.15, 0.30, 0.06, 0.08, 11.0, 0.0),
     "wood": Ground(0.050, 0.72, 0.02, 0.07, 0.01, 0.045, 38.0, 0.0),
+    # Glazed floor tile under a film of water: smoother than any training ground (it hums
+    # faintly, at a high pitch), yet it grips least of all. It differs from the training
+    # terrain in kind, not only in level: there, vibration rose with understeer (grass and
+    # mud shake and slide, cement does neither), here the IMU reads easy ground while the car
+    # turns much less than commanded. Not in the backyard, so never in the training data.
+    "wet_tile": Ground(0.120, 0.55, 0.02, 0.05, 0.07, 0.06, 45.0, 0.0),
 }
 """Base properties of each material (before jitter and the smooth field)."""
 
@@ -141,6 +147,21 @@ INDOOR = TerrainLayout(
 )
 """The unseen terrain: a smooth wooden floor (varying only by the smooth field and jitter)."""
 
+HALL = TerrainLayout(
+    name="hall",
+    background="cement",
+    patches=(
+        # Wet tile under T2, reaching back into T1's exit and on to T3's entry (the outer
+        # wall of the corner, where an understeering car goes).
+        Patch("wet_tile", 6.9, 2.5, 0.8, 1.1),
+        # Wet tile over the top of the hairpin T4.
+        Patch("wet_tile", 2.8, 5.7, 1.2, 0.8),
+    ),
+    covers=(),
+    bounds=(-1.5, -1.5, 8.5, 7.5),
+)
+"""The harder unseen terrain (issue 12): sealed concrete with wet tile where two turns are."""
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Terrain:
@@ -191,6 +212,11 @@ def backyard(seed: int, lap: int = 0) -> Terrain:
 def indoor(seed: int, lap: int = 0) -> Terrain:
     """The unseen indoor terrain (wood)."""
     return Terrain.generate(INDOOR, seed, lap)
+
+
+def hall(seed: int, lap: int = 0) -> Terrain:
+    """The hall terrain: concrete with wet tile under T2 and T4 (hall_5turn.yaml)."""
+    return Terrain.generate(HALL, seed, lap)
 
 
 def _grid(layout: TerrainLayout) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
