@@ -16,3 +16,8 @@ def backyard_track() -> Track:
 @pytest.fixture(scope="session")
 def indoor_track() -> Track:
     return load_track(TRACKS_DIR / "indoor_4turn.yaml")
+
+
+@pytest.fixture(scope="session")
+def hall_track() -> Track:
+    return load_track(TRACKS_DIR / "hall_5turn.yaml")

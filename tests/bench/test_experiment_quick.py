@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -9,9 +10,11 @@ import pytest
 import yaml
 
 from automata.bench.experiment import (
+    HALL,
     ExperimentConfig,
     ExperimentResult,
     Models,
+    hall_controllers,
     lap_seed,
     lap_specs,
     run_experiment,
@@ -37,10 +40,17 @@ def _no_nan(text: str) -> object:
 def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
     cfg = quick.config
     assert set(quick.phases) >= {"collect", "train", "drive_backyard", "drive_indoor", "total"}
+    assert set(quick.phases) >= {"hall_collect", "hall_train", "drive_hall"}
     assert quick.training is not None
     assert quick.training.samples > 1000
+    # The hall's own model, from its own drive: route collection (1 simulated minute).
+    assert quick.hall_training is not None
+    assert quick.hall_training.samples > 500
+    assert quick.hall_training.data_hash != quick.training.data_hash
+    assert quick.hall_model == quick.models.learned.parent / "hall_learned.onnx"
+    assert quick.hall_model.with_suffix(".card.md").is_file()
     # Every controller drove every setting once.
-    expected = len(cfg.backyard_speeds) * 3 + len(cfg.indoor_speeds) * 2
+    expected = len(cfg.backyard_speeds) * 3 + len(cfg.indoor_speeds) * 2 + len(cfg.hall_speeds) * 3
     assert len(quick.laps) == expected
     assert {(r.track, r.mode) for r in quick.laps} == {
         ("backyard", "baseline"),
@@ -48,6 +58,9 @@ def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
         ("backyard", "learned"),
         ("indoor", "baseline"),
         ("indoor", "learned"),
+        (HALL, "baseline"),
+        (HALL, "learned"),
+        (HALL, "hall_learned"),
     }
     for r in quick.laps:
         if r.mode == "baseline":
@@ -78,8 +91,22 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
         assert c["cross_track_mean_m"] > 0.0
         assert c["paper_failed_turns"] is not None
     assert set(data["tracks"]["indoor"]["controllers"]) == {"baseline", "learned"}
+    hall = data["tracks"][HALL]
+    assert hall["turns"] == ["T1", "T2", "T3", "T4", "T5"]
+    assert hall["speeds"] == list(quick.config.hall_speeds)
+    assert list(hall["controllers"]) == ["baseline", "learned", "hall_learned"]
+    assert hall["paper_failure_ratio"] == pytest.approx(26 / 101)  # the paper's unseen terrain
+    base = hall["controllers"]["baseline"]
+    assert sum(map(sum, base["failed_turns"])) > 0  # 2.2 m/s on wet tile fails a turn
+    for c in hall["controllers"].values():
+        assert all(len(row) == 5 for row in c["failed_turns"])
+        assert 0.0 <= c["success_rate"] <= 1.0
+        assert c["failure_ratio"] == sum(map(sum, c["failed_turns"])) / sum(
+            map(sum, base["failed_turns"])
+        )
+    assert data["models"][HALL]["trained"] is True
     paper = yaml.safe_load((out / "results.yaml").read_text())
-    assert set(paper) == {"seen", "unseen"}
+    assert set(paper) == {"seen", "unseen", HALL}
     assert paper["seen"]["trials_per_turn"] == 1
     assert paper["seen"]["baseline"] == back["baseline"]["failed_turns"]
     text = (out / "report.txt").read_text()
@@ -89,6 +116,12 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
         png = out / "plots" / f"backyard_{v:.1f}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "plots" / "indoor_failure_rates.png").stat().st_size > 1000
+    assert (out / "plots" / "hall_failure_rates.png").stat().st_size > 1000
+    assert (out / "plots" / "hall_2.2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "== hall:" in text
+    assert "hall_learned" in text
+    assert "paper (unseen): 0.257" in text
+    assert "### hall:" in (out / "report.md").read_text()
     assert to_json_all(quick)["tracks"] == data["tracks"]
 
 
@@ -105,6 +138,41 @@ def test_laps_are_paired_across_controllers() -> None:
     assert by_trial[0] != by_trial[1]
     assert lap_seed(0, "backyard", 2.0, 0) != lap_seed(0, "indoor", 2.0, 0)
     assert lap_seed(0, "backyard", 2.0, 0) != lap_seed(1, "backyard", 2.0, 0)
+    assert lap_seed(0, HALL, 2.0, 0) not in (lap_seed(0, t, 2.0, 0) for t in ("backyard", "indoor"))
+
+
+def test_hall_laps_take_any_mode_and_its_own_model() -> None:
+    cfg = ExperimentConfig(laps=2, hall_speeds=(2.0, 2.4))
+    models = Models(Path("l.onnx"), Path("a.onnx"))
+    own = Models.in_dir(Path("m"), HALL)
+    assert own.learned == Path("m/hall_learned.onnx")
+    # Without its own model (not trained yet) the hall has the backyard models' laps only.
+    before = lap_specs(cfg, models)[HALL]
+    assert {(s.mode, s.model, s.label) for s in before} == {
+        ("baseline", None, None),
+        ("learned", Path("l.onnx"), None),
+    }
+    hall = lap_specs(cfg, models, own)[HALL]
+    assert len(hall) == 2 * 2 * 3
+    mine = [s for s in hall if s.label == "hall_learned"]
+    assert {(s.mode, s.model) for s in mine} == {("learned", own.learned)}
+    # Paired: every controller drives lap k of a speed with the same seed and terrain.
+    for v in cfg.hall_speeds:
+        for trial in range(cfg.laps):
+            same = {(s.seed, s.terrain_seed) for s in hall if s.speed == v and s.trial == trial}
+            assert same == {(lap_seed(cfg.seed, HALL, v, trial), cfg.seed)}
+    # Another controller on the hall is one more mode in the tuple.
+    more = dataclasses.replace(cfg, hall_modes=("baseline", "learned", "ablation"))
+    extra = [s for s in lap_specs(more, models, own)[HALL] if s.mode == "ablation"]
+    assert len(extra) == 2 * 2
+    assert {s.model for s in extra} == {Path("a.onnx")}
+    assert hall_controllers(more) == ("baseline", "learned", "ablation", "hall_learned")
+    # Off: no hall laps at all, the other tracks' unchanged.
+    off = dataclasses.replace(cfg, hall=False)
+    assert HALL not in lap_specs(off, models, own)
+    assert lap_specs(off, models)["backyard"] == lap_specs(cfg, models)["backyard"]
+    with pytest.raises(ValueError, match="hall_own_modes"):
+        ExperimentConfig(hall_own_modes=("baseline",))
 
 
 def test_cli_experiment_json_drives_given_models(
@@ -118,6 +186,9 @@ def test_cli_experiment_json_drives_given_models(
     assert isinstance(data, dict)
     assert data["models"]["trained"] is False
     assert "collect" not in data["phases_s"]
+    # The hall's own model lies beside the given ones: driven, not trained again.
+    assert "hall_collect" not in data["phases_s"]
+    assert data["models"][HALL]["trained"] is False
     # The same models, seeds and settings drive the same laps as in the full run.
     ours = json.loads((quick.out / "results.json").read_text())["tracks"]
     assert data["tracks"] == ours

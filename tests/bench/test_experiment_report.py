@@ -7,15 +7,29 @@ import math
 import numpy as np
 
 from automata.bench.fast import FailureRecord, LapResult
-from automata.bench.report import PAPER, format_markdown, format_text, paper_layout, summarise
+from automata.bench.report import (
+    PAPER,
+    format_markdown,
+    format_text,
+    paper_failure_ratio,
+    paper_layout,
+    summarise,
+)
 
 TURNS = [f"T{i}" for i in range(1, 9)]
 
 
-def _lap(mode: str, speed: float, trial: int, failed: list[str], xte: float = 0.1) -> LapResult:
+def _lap(
+    mode: str,
+    speed: float,
+    trial: int,
+    failed: list[str],
+    xte: float = 0.1,
+    track: str = "backyard",
+) -> LapResult:
     fails = tuple(FailureRecord(t, "collision", 1.0 + i, 0.0, 0.0) for i, t in enumerate(failed))
     return LapResult(
-        track="backyard",
+        track=track,
         mode=mode,
         speed=speed,
         trial=trial,
@@ -84,3 +98,35 @@ def test_text_markdown_and_paper_layout() -> None:
     layout = paper_layout([s])
     assert layout["seen"]["baseline"] == [[0, 0, 0, 0, 0, 1, 0, 0]]
     assert layout["seen"]["success_rate"] == {"baseline": 0.875, "learned": 1.0}
+
+
+def test_hall_shows_each_controllers_failures_against_the_baseline() -> None:
+    assert paper_failure_ratio("unseen") == 26 / 101  # 0.257, the goal's reference
+    assert paper_failure_ratio("seen") == 105 / 381  # the 0.275
+    turns = ["T1", "T2", "T3", "T4", "T5"]
+    laps = [
+        _lap("baseline", 2.0, 0, ["T2", "T4"], track="hall"),
+        _lap("baseline", 2.2, 0, ["T2", "T4", "T4"], track="hall"),  # T4 twice: one trial
+        _lap("learned", 2.0, 0, ["T4"], track="hall"),
+        _lap("hall_learned", 2.2, 0, [], track="hall"),
+    ]
+    modes = ["baseline", "learned", "hall_learned"]
+    s = summarise(laps, "hall", turns, [2.0, 2.2], modes, 1)
+    assert s.paper_ratio == 26 / 101
+    assert s.failure_ratio("baseline") == 1.0
+    assert s.failure_ratio("learned") == 1 / 4
+    assert s.failure_ratio("hall_learned") == 0.0
+    text = format_text(s)
+    assert "hall_learned" in text
+    assert "paper (unseen): 0.257" in text
+    assert "0.250" in text
+    md = format_markdown(s)
+    assert "failed turns / baseline's (paper, unseen: 0.257)" in md
+    assert "| learned | 80.0% | - |" in md  # one lap (at 2.0 m/s): 1 of 5 turns failed
+    # A track without a baseline, or whose baseline never failed, has no ratio.
+    clean = summarise([_lap("baseline", 2.0, 0, [], track="hall")], "hall", turns, [2.0], modes, 1)
+    assert clean.failure_ratio("learned") is None
+    # The backyard's and the indoor track's tables look as before (no ratio column).
+    yard = summarise([], "backyard", TURNS, [2.0], ["baseline", "learned"], 1)
+    assert "/base" not in format_text(yard)
+    assert "baseline's" not in format_markdown(yard)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 
 from automata.bench.experiment import CARROT_DISTANCE
 from automata.bench.fast import CollectionResult, bench_config, collection_config, run_collection
+from automata.cli import main
 from automata.learn.dataset import build_dataset
 from automata.record import schema
 from automata.record.reader import read_records
@@ -136,3 +138,23 @@ def test_the_experiment_can_collect_on_a_track_and_defaults_to_the_field() -> No
     ExperimentConfig(collect_track="indoor", collect_drive="route")
     with pytest.raises(ValueError, match="needs a collect_track"):
         ExperimentConfig(collect_drive="route")
+
+
+def test_cli_route_collection_on_the_hall_touches_no_wall(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "hall.mcap"
+    argv = ["bench", "collect", "--out", str(out), "--minutes", "0.5", "--seed", "2"]
+    assert main([*argv, "--track", "hall", "--drive", "route", "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["track"] == "hall"
+    assert figures["collisions"] == 0
+    assert figures["failures"] == []
+    assert figures["samples"] > 0  # a training set (the dataset drops the standing starts)
+
+
+def test_the_cli_offers_every_bench_track() -> None:
+    from automata.bench.cli import TRACK_CHOICES
+    from automata.bench.fast import TRACKS
+
+    assert tuple(TRACKS) == TRACK_CHOICES

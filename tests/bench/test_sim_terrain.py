@@ -5,8 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from automata.bench.terrain import BACKYARD, MATERIALS, Terrain, TerrainLayout, backyard, indoor
+from automata.bench.terrain import (
+    BACKYARD,
+    HALL,
+    MATERIALS,
+    Terrain,
+    TerrainLayout,
+    backyard,
+    hall,
+    indoor,
+)
 from automata.bench.track import Track
+
+TRAINING = {p.material for p in BACKYARD.patches} | {BACKYARD.background}  # what it learns on
 
 
 def test_properties_are_continuous_not_a_few_classes() -> None:
@@ -79,3 +90,56 @@ def test_outside_the_bounds_the_map_repeats() -> None:
 def test_a_terrain_needs_known_materials() -> None:
     with pytest.raises(ValueError, match="unknown material 'lava'"):
         Terrain.generate(TerrainLayout("x", "lava", (), (), (0.0, 0.0, 1.0, 1.0)), seed=0)
+
+
+def test_wet_tile_is_smooth_but_grips_worst_of_all() -> None:
+    assert sorted(TRAINING) == ["cement", "grass", "mud"]
+    tile = MATERIALS["wet_tile"]
+    training = [MATERIALS[m] for m in TRAINING]
+    # The IMU's view: no rougher than the smoothest training ground (cement)...
+    assert tile.roughness <= min(g.roughness for g in training)
+    assert tile.clutter == 0.0
+    # ...and the car's: it turns less and slips more than on any of them, with less grip.
+    assert tile.understeer > max(g.understeer for g in training)
+    assert tile.friction < min(g.friction for g in training)
+    assert tile.slip > max(g.slip for g in training)
+
+
+def test_hall_tile_differs_in_kind_from_the_backyard() -> None:
+    """In the backyard smooth ground steers well; the hall's tile is as smooth and steers worst."""
+    k, r = [], []
+    for lap in range(1, 6):
+        t = backyard(0, lap)
+        k.append(t.field("understeer").ravel())
+        r.append(t.field("roughness").ravel())
+    yard_k, yard_r = np.concatenate(k), np.concatenate(r)
+    h = hall(0, 1)
+    tile = h.field("understeer") > 2 * MATERIALS["cement"].understeer
+    assert tile.sum() > 200  # two patches of about 1 m across, in 0.1 m cells
+    tile_r = h.field("roughness")[tile]
+    smooth = yard_r <= np.percentile(tile_r, 90)
+    assert smooth.sum() > 100  # the backyard has ground this smooth (its cement)...
+    # ...where it understeers far less than the tile does.
+    assert np.percentile(yard_k[smooth], 99) < 0.5 * np.median(h.field("understeer")[tile])
+    assert HALL.background == "cement"
+    assert {p.material for p in HALL.patches} == {"wet_tile"}
+
+
+def test_hall_tile_lies_under_t2_and_t4(hall_track: Track) -> None:
+    """The patches are where the turns are: T2 and T4 on tile, T1, T3 and T5 on concrete."""
+    cement, tile = MATERIALS["cement"], MATERIALS["wet_tile"]
+    for lap in range(1, 4):
+        t = hall(0, lap)
+        for turn in hall_track.turns:
+            # The path through the turn, 0.5 m either side of the label.
+            ground = [
+                t.at(*hall_track.point_at(float(s))[:2])
+                for s in np.arange(turn.s - 0.5, turn.s + 0.51, 0.1)
+            ]
+            mean_k = float(np.mean([g.understeer for g in ground]))
+            if turn.name in ("T2", "T4"):
+                assert mean_k > 0.7 * tile.understeer, (lap, turn.name)
+                assert max(g.friction for g in ground) < 0.75, (lap, turn.name)
+                assert max(g.roughness for g in ground) < cement.roughness, (lap, turn.name)
+            else:
+                assert mean_k < 2 * cement.understeer, (lap, turn.name)

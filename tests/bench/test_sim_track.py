@@ -29,7 +29,23 @@ def test_indoor_track_has_four_turns(indoor_track: Track) -> None:
     assert 15.0 < indoor_track.length < 40.0
 
 
-@pytest.mark.parametrize("name", ["backyard_track", "indoor_track"])
+def test_hall_track_has_five_turns_in_driving_order(hall_track: Track) -> None:
+    assert hall_track.name == "hall_5turn"
+    assert [t.name for t in hall_track.turns] == ["T1", "T2", "T3", "T4", "T5"]
+    assert hall_track.length == pytest.approx(22.69, abs=0.01)
+    s = [t.s for t in hall_track.turns]
+    assert s == sorted(s)
+    # Each label sits at a corner of the path, not on a straight: the path's heading turns by
+    # at least 45 degrees within 1 m either side of it (T3 is the L's inside, a right turn).
+    for t in hall_track.turns:
+        before = hall_track.point_at(t.s - 1.0)[2]
+        after = hall_track.point_at(t.s + 1.0)[2]
+        turn = math.remainder(after - before, math.tau)
+        assert abs(turn) > math.radians(45.0), t.name
+        assert (turn < 0) == (t.name == "T3"), t.name
+
+
+@pytest.mark.parametrize("name", ["backyard_track", "indoor_track", "hall_track"])
 def test_the_path_runs_inside_the_corridor(name: str, request: pytest.FixtureRequest) -> None:
     track: Track = request.getfixturevalue(name)
     half = track.corridor_width / 2
@@ -49,7 +65,7 @@ def test_the_path_runs_inside_the_corridor(name: str, request: pytest.FixtureReq
             assert r[right] <= half + 0.05
 
 
-@pytest.mark.parametrize("name", ["backyard_track", "indoor_track"])
+@pytest.mark.parametrize("name", ["backyard_track", "indoor_track", "hall_track"])
 def test_walls_keep_the_corridor_on_their_left(name: str, request: pytest.FixtureRequest) -> None:
     track: Track = request.getfixturevalue(name)
     a, b = track.walls[:, :2], track.walls[:, 2:]
