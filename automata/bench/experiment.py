@@ -16,8 +16,9 @@
    wet tile under two turns, smooth but slippery, so the IMU reads easy ground where the car
    turns least. Driven with ``hall_modes`` and the backyard models at ``hall_speeds``; then
    ``hall_collect_minutes`` of ``drive: route`` collection on that track itself train its own
-   model (``hall_learned.onnx``, next to the backyard ones), which drives it as
-   ``hall_<mode>`` for each of ``hall_own_modes``. The same lap seeds for every controller.
+   model (``hall_learned.onnx`` beside the backyard models, or under ``out/models`` when the
+   given models' directory has none), which drives it as ``hall_<mode>`` for each of
+   ``hall_own_modes``. The same lap seeds for every controller.
 5. Report: the failed-turn tables next to the paper's, success rates, cross-track error, on
    the hall the failure ratio against the baseline beside the paper's unseen-terrain one
    (``report``), and the figures (``plots``), written under the output directory.
@@ -65,6 +66,7 @@ from automata.control.model_interface import ModelKind
 # 2.3 m/s and T2-T4 at 2.5 m/s, so on the real terrain the failures come from the terrain, not
 # from the planner's geometry, which no inverse kinodynamic model could fix.
 CARROT_DISTANCE: Final = 1.3
+# The backyard models' files: Models.in_dir names a track's models <track>_<kind>.onnx.
 LEARNED_FILE: Final = "backyard_learned.onnx"
 ABLATION_FILE: Final = "backyard_ablation.onnx"
 HALL: Final = "hall"
