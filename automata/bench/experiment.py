@@ -71,9 +71,11 @@ LEARNED_FILE: Final = "backyard_learned.onnx"
 ABLATION_FILE: Final = "backyard_ablation.onnx"
 HALL: Final = "hall"
 """The harder unseen track's name (fast.TRACKS): the prefix of its own model and controllers."""
-# The hall's speeds: its baseline (3 laps per speed, seed 0) failed 1 of 15 turns at 1.6 m/s
-# and 6 of 15 from 2.2 m/s (T2 and T4, the wet-tile turns, in every lap; T1, T3, T5 never), so
-# 1.6-2.4 m/s spans clean to saturated; 0.2 m/s apart, five speeds like the paper's unseen test.
+# The hall's speeds: its baseline (10 laps per speed, seed 0) failed 2 of 50 turns at 1.6 m/s,
+# 13 at 1.8, 16 at 2.0 and 20 at 2.2 and 2.4 (T2 and T4, the wet-tile turns, in every lap;
+# T1, T3, T5 never), so 1.6-2.4 m/s spans nearly clean to saturated, and the top speeds are
+# where the learned models fail (the backyard's 2 and 6 turns at 2.2 and 2.4 m/s, none below);
+# 0.2 m/s apart, five speeds like the paper's unseen test.
 HALL_SPEEDS: Final = (1.6, 1.8, 2.0, 2.2, 2.4)
 _TRACK_IDS: Final = {"backyard": 1, "indoor": 2, "hall": 3}
 _COLLECT_SEED_TAG: Final = 99  # keeps the collection's seeds apart from the laps'
@@ -109,8 +111,9 @@ class ExperimentConfig:
     # by ``collect_drive`` (random: collision check and geofence; route: the baseline).
     collect_track: TrackName | None = None
     collect_drive: CollectDrive = "random"
-    # The harder unseen track (module docstring, step 4). It adds about a third to the full
-    # run's time (its laps, a collection and a training), hence the switch.
+    # The harder unseen track (module docstring, step 4). Its 150 laps, its 10 minutes of route
+    # collection (LiDAR scans at 40 Hz: some 10x the CPU of the field's per simulated minute)
+    # and its training add about 40 % to the full run's time, hence the switch.
     hall: bool = True
     hall_speeds: tuple[float, ...] = HALL_SPEEDS
     hall_modes: tuple[Mode, ...] = ("baseline", "learned")  # with the backyard models
