@@ -111,9 +111,10 @@ class ExperimentConfig:
     # by ``collect_drive`` (random: collision check and geofence; route: the baseline).
     collect_track: TrackName | None = None
     collect_drive: CollectDrive = "random"
-    # The harder unseen track (module docstring, step 4). Its 150 laps, its 10 minutes of route
-    # collection (LiDAR scans at 40 Hz: some 10x the CPU of the field's per simulated minute)
-    # and its training add about 40 % to the full run's time, hence the switch.
+    # The harder unseen track (module docstring, step 4). Its 150 laps (0.74x a backyard lap's
+    # CPU each), its 10 minutes of route collection (2.6x the field's CPU per simulated minute:
+    # LiDAR scans at 40 Hz) and a training of one model on ~10 000 samples add about 30 % to
+    # the full run's time (some 40 s to the 147 s of a quiet run), hence the switch.
     hall: bool = True
     hall_speeds: tuple[float, ...] = HALL_SPEEDS
     hall_modes: tuple[Mode, ...] = ("baseline", "learned")  # with the backyard models
