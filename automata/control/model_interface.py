@@ -19,6 +19,12 @@ ModelKind = Literal["learned", "ablation"]
 INPUT_IMU: Final = "imu"
 INPUT_DESIRED: Final = "desired"
 OUTPUT_COMMAND: Final = "command"
+# An ensemble file (META_ENSEMBLE present) adds: command_std [B, 2] the members' per-output
+# std (m/s, 1/m) around ``command`` (their mean), and imu_score [B, 1] the largest robust |z|
+# of the window's summary features (per-channel mean and std) against the training split.
+OUTPUT_COMMAND_STD: Final = "command_std"
+OUTPUT_IMU_SCORE: Final = "imu_score"
+ENSEMBLE_OUTPUTS: Final = (OUTPUT_COMMAND, OUTPUT_COMMAND_STD, OUTPUT_IMU_SCORE)
 
 IMU_WINDOW: Final = 100  # samples: 0.5 s at 200 Hz, as in the paper
 IMU_RATE_HZ: Final = 200
@@ -46,6 +52,13 @@ META_PACKAGE_VERSION: Final = "automata.package_version"
 META_LATENCY_S: Final = "automata.latency_s"
 META_LATENCY_METHOD: Final = "automata.latency_method"
 META_LATENCY_SPREAD_S: Final = "automata.latency_spread_s"
+# Ensemble files only (``automata train --ensemble K``): the member count, and the calibration
+# the policy's uncertainty is measured in: the validation 95th percentile of command_std per
+# output ("speed,curvature"; 0 when K = 1: no spread to measure) and the largest imu_score of
+# the training split (z units). A plain file has none of these and runs as before.
+META_ENSEMBLE: Final = "automata.ensemble"
+META_STD_REF: Final = "automata.std_ref"
+META_IMU_SCORE_REF: Final = "automata.imu_score_ref"
 
 
 def card_json_path(model_path: Path) -> Path:
@@ -54,9 +67,13 @@ def card_json_path(model_path: Path) -> Path:
 
 
 def expected_metadata(
-    kind: ModelKind, imu_window: int = IMU_WINDOW, imu_rate_hz: int = IMU_RATE_HZ
+    kind: ModelKind,
+    imu_window: int = IMU_WINDOW,
+    imu_rate_hz: int = IMU_RATE_HZ,
+    ensemble: int | None = None,
 ) -> dict[str, str]:
-    """The metadata entries a model of this kind must carry (provenance keys excluded)."""
+    """The metadata entries a model of this kind must carry (provenance keys excluded);
+    ``ensemble``: the member count of an ensemble file (learned only), None for a plain one."""
     inputs = (INPUT_IMU, INPUT_DESIRED) if kind == "learned" else (INPUT_DESIRED,)
     meta = {
         META_SCHEMA: SCHEMA_VERSION,
@@ -73,4 +90,7 @@ def expected_metadata(
             META_IMU_CHANNELS: ",".join(IMU_CHANNELS),
             META_IMU_UNITS: ",".join(IMU_UNITS),
         }
+        if ensemble is not None:
+            meta[META_ENSEMBLE] = str(ensemble)
+            meta[META_OUTPUTS] = ",".join(ENSEMBLE_OUTPUTS)
     return meta

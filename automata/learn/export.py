@@ -106,10 +106,20 @@ def _quiet_exporter() -> Iterator[None]:
             lg.setLevel(level)
 
 
-def _to_onnx(model: nn.Module, kind: mi.ModelKind, imu_window: int, dynamic: bool) -> Any:
-    desired = torch.zeros(1, 2)
+def _to_onnx(
+    model: nn.Module,
+    kind: mi.ModelKind,
+    imu_window: int,
+    dynamic: bool,
+    output_names: tuple[str, ...] = (mi.OUTPUT_COMMAND,),
+    example_batch: int = 1,
+) -> Any:
+    # ``example_batch``: the batch the exporter traces with. torch.export takes a traced size
+    # of 1 for a constant wherever a [.., 1, ..] tensor broadcasts against it (the ensemble's
+    # stacked biases), so a dynamic graph with such ops is traced at 2.
+    desired = torch.zeros(example_batch, 2)
     if kind == "learned":
-        args: tuple[torch.Tensor, ...] = (torch.zeros(1, imu_window, 6), desired)
+        args: tuple[torch.Tensor, ...] = (torch.zeros(example_batch, imu_window, 6), desired)
         names = [mi.INPUT_IMU, mi.INPUT_DESIRED]
     else:
         args = (desired,)
@@ -126,7 +136,7 @@ def _to_onnx(model: nn.Module, kind: mi.ModelKind, imu_window: int, dynamic: boo
                 None,
                 dynamo=True,
                 input_names=names,
-                output_names=[mi.OUTPUT_COMMAND],
+                output_names=list(output_names),
                 opset_version=OPSET,
                 dynamic_shapes=shapes,
                 external_data=False,

@@ -1,0 +1,350 @@
+"""K learned IKD members as one ONNX graph that also says how sure it is.
+
+``automata train --ensemble K`` trains K ``LearnedIKD`` members on the same split with seeds
+seed, seed + 1, ... (different initialisation and batch order: the members agree where the
+data pinned the function down and spread where it did not) and exports them as one graph with
+three outputs (``model_interface.ENSEMBLE_OUTPUTS``): the members' mean command, its per-output
+std across members, and the IMU window's out-of-range score.
+
+The members' weights are stacked so the graph has about as many ops as one model: the first
+layers of all members are one MatMul 600 -> K*256 (with each member's IMU standardisation
+folded in, as ``FoldedLearnedIKD`` does), every later layer one batched MatMul over [K, ...].
+K separate subgraphs would cost K times the per-op overhead, which dominates a network this
+small.
+
+The IMU score: per-channel mean and std of the window (12 summary features), each as its
+distance from the middle of the training split's range in half-ranges, the largest of them:
+at most 1 on every training window (``ImuFeatureRange.score_ref``), 2 for a feature as far
+beyond the training range as the range is wide. Min/max rather than a z-score about a median:
+the training data mix terrains, so a feature's distribution has several modes and a median's
+z-score flags the rarer terrain's own windows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import numpy.typing as npt
+import onnxruntime as ort
+import torch
+from torch import Tensor, nn
+
+from automata.control import model_interface as mi
+from automata.control.ikd import session_options
+from automata.learn.dataset import Dataset
+from automata.learn.errors import ExportError, ParityError
+from automata.learn.export import (
+    OPSET,
+    PARITY_TOLERANCE,
+    ExportReport,
+    _finish,
+    _to_onnx,
+    _write_atomically,
+    dynamic_path_for,
+    model_metadata,
+)
+from automata.learn.nets import LearnedIKD
+from automata.learn.train import TrainConfig, TrainResult, train
+
+# A half-range below this (SI units) is a feature the training data held constant (a
+# simulator's noiseless axis): judge it on this scale instead of dividing by ~0.
+MIN_FEATURE_SCALE: Final = 1e-3
+# command_std is measured in units of its validation 95th percentile: 5 % of validation
+# samples are above 1, by construction.
+STD_REF_QUANTILE: Final = 95.0
+# The imu_score is compared with the parity tolerance's companion: the score is a max of
+# ratios, float32 rounding in the graph moves it by far less than this.
+SCORE_PARITY_TOLERANCE: Final = 1e-3
+MAX_MEMBERS: Final = 16
+
+
+def window_features(imu: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
+    """The summary features of windows [N, W, 6]: per-channel mean then std over the window
+    [N, 12] (the graph computes the same)."""
+    x = imu.astype(np.float64)
+    return np.concatenate([x.mean(axis=1), x.std(axis=1)], axis=1)
+
+
+@dataclass(frozen=True)
+class ImuFeatureRange:
+    """Where the training split's window features lie: the middle and half-width of each
+    feature's range, and the largest score any training window got (1 up to rounding)."""
+
+    center: npt.NDArray[np.float32]  # [12]
+    scale: npt.NDArray[np.float32]
+    score_ref: float
+
+    @staticmethod
+    def fit(imu: npt.NDArray[np.float32]) -> ImuFeatureRange:
+        f = window_features(imu)
+        lo, hi = f.min(axis=0), f.max(axis=0)
+        center = (lo + hi) / 2
+        scale = np.maximum((hi - lo) / 2, MIN_FEATURE_SCALE)
+        ref = float(np.max(np.abs(f - center) / scale))
+        return ImuFeatureRange(center.astype(np.float32), scale.astype(np.float32), ref)
+
+    def score(self, imu: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
+        """The largest feature distance in half-ranges per window [N] (the graph's imu_score)."""
+        z = np.abs(window_features(imu) - self.center) / self.scale
+        out: npt.NDArray[np.float64] = z.max(axis=1)
+        return out
+
+
+class StackedEnsemble(nn.Module):
+    """K ``LearnedIKD`` members with stacked weights: (imu, desired) -> (command mean,
+    command std, imu_score). Members must share the normalisation (trained on one split)."""
+
+    feature_center: Tensor
+    feature_scale: Tensor
+
+    def __init__(self, members: list[LearnedIKD], features: ImuFeatureRange) -> None:
+        super().__init__()
+        if not 1 <= len(members) <= MAX_MEMBERS:
+            raise ValueError(f"an ensemble has 1..{MAX_MEMBERS} members, got {len(members)}")
+        ref = members[0]
+        for m in members[1:]:
+            for name in ("imu_mean", "imu_std", "desired_mean", "desired_std"):
+                if not torch.equal(getattr(m, name), getattr(ref, name)):
+                    raise ValueError(f"ensemble members differ in {name}: train them on one split")
+            for name in ("correction_mean", "correction_std"):
+                if not torch.equal(getattr(m, name), getattr(ref, name)):
+                    raise ValueError(f"ensemble members differ in {name}: train them on one split")
+        self.k = len(members)
+        self.imu_window = ref.imu_window
+        self.kind: mi.ModelKind = "learned"
+        self.scaling = ref  # the shared desired standardisation and output scaling
+        with torch.no_grad():
+            mean = ref.imu_mean.double().repeat(ref.imu_window)  # [600], channel fastest
+            std = ref.imu_std.double().repeat(ref.imu_window)
+            w1, b1 = [], []
+            for m in members:
+                first = m.encoder[0]
+                assert isinstance(first, nn.Linear)
+                w = first.weight.double() / std
+                w1.append(w)
+                b1.append(first.bias.double() - (first.weight.double() * (mean / std)).sum(dim=1))
+            self.hidden = int(w1[0].shape[0])
+            self.w1 = nn.Parameter(torch.cat(w1, dim=0).T.float().contiguous())  # [600, K*H]
+            self.b1 = nn.Parameter(torch.cat(b1).float())
+            self.layers = nn.ParameterList()
+            # encoder[2], encoder[4], head[0], head[2], head[4]: the per-member Linear layers
+            for seq, idx in (("encoder", 2), ("encoder", 4), ("head", 0), ("head", 2), ("head", 4)):
+                lins = [getattr(m, seq)[idx] for m in members]
+                self.layers.append(
+                    nn.Parameter(torch.stack([lin.weight.T for lin in lins]).contiguous())
+                )
+                self.layers.append(nn.Parameter(torch.stack([lin.bias[None, :] for lin in lins])))
+        center = torch.from_numpy(features.center.copy())
+        scale = torch.from_numpy(features.scale.copy())
+        self.register_buffer("feature_center", center)
+        self.register_buffer("feature_scale", scale)
+        self.features = features
+
+    def forward(self, imu: Tensor, desired: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        b = imu.shape[0]
+        x = imu.reshape(b, self.imu_window * 6)
+        h = torch.relu(x @ self.w1 + self.b1)  # [B, K*H]
+        h = h.reshape(b, self.k, self.hidden).transpose(0, 1)  # [K, B, H]
+        p = list(self.layers)
+        h = torch.relu(h @ p[0] + p[1])
+        e = h @ p[2] + p[3]  # [K, B, 2]: each member's embedding
+        dn = self.scaling._desired(desired).unsqueeze(0).expand(self.k, b, 2)
+        z = torch.relu(torch.cat([e, dn], dim=2) @ p[4] + p[5])
+        z = torch.relu(z @ p[6] + p[7])
+        out = z @ p[8] + p[9]  # [K, B, 2] standardised corrections
+        sc = self.scaling
+        cmd = desired.unsqueeze(0) + out * sc.correction_std + sc.correction_mean
+        mean = cmd.mean(dim=0)
+        std = (cmd - mean).square().mean(dim=0).sqrt()
+        m = imu.mean(dim=1)  # [B, 6]
+        s = (imu - m.unsqueeze(1)).square().mean(dim=1).sqrt()
+        f = torch.cat([m, s], dim=1)
+        score = ((f - self.feature_center).abs() / self.feature_scale).amax(dim=1, keepdim=True)
+        return mean, std, score
+
+
+def reference(
+    members: list[LearnedIKD],
+    features: ImuFeatureRange,
+    imu: npt.NDArray[np.float32],
+    desired: npt.NDArray[np.float32],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Mean, std and imu_score from the members as trained (unfolded, one by one): what the
+    exported graph must reproduce."""
+    with torch.no_grad():
+        i, d = torch.from_numpy(imu), torch.from_numpy(desired)
+        preds = np.stack([m(i, d).double().numpy() for m in members])
+    return preds.mean(axis=0), preds.std(axis=0), features.score(imu)
+
+
+def train_ensemble(
+    ds: Dataset, k: int, config: TrainConfig | None = None, *, progress: bool = False
+) -> list[TrainResult]:
+    """K learned members, member i seeded config.seed + i (member 0 is the plain model)."""
+    cfg = config or TrainConfig()
+    if not 1 <= k <= MAX_MEMBERS:
+        raise ValueError(f"--ensemble: 1..{MAX_MEMBERS} members, got {k}")
+    return [
+        train("learned", ds, dataclasses.replace(cfg, seed=cfg.seed + i), progress=progress)
+        for i in range(k)
+    ]
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """What the policy's uncertainty is measured in, and how predicted std meets real error."""
+
+    std_ref: tuple[float, float]  # (speed, curvature): validation p95 of command_std
+    imu_score_ref: float
+    table: dict[str, Any]  # for the card
+
+
+def _bins(std: npt.NDArray[np.float64], err: npt.NDArray[np.float64], n: int) -> list[Any]:
+    edges = np.quantile(std, np.linspace(0.0, 1.0, n + 1))
+    rows = []
+    for j in range(n):
+        lo, hi = edges[j], edges[j + 1]
+        sel = (std >= lo) & ((std <= hi) if j == n - 1 else (std < hi))
+        if not sel.any():
+            continue
+        rows.append(
+            {
+                "std_lo": float(lo),
+                "std_hi": float(hi),
+                "mean_std": float(std[sel].mean()),
+                "rmse": float(np.sqrt(np.mean(err[sel] ** 2))),
+                "samples": int(sel.sum()),
+            }
+        )
+    return rows
+
+
+def calibrate(
+    members: list[LearnedIKD],
+    features: ImuFeatureRange,
+    imu: npt.NDArray[np.float32],
+    desired: npt.NDArray[np.float32],
+    command: npt.NDArray[np.float32],
+    *,
+    low: float,
+    high: float,
+    bins: int = 5,
+) -> Calibration:
+    """On the validation split: the std reference, bins of predicted std against the RMSE of
+    the mean, and the share of samples over the policy's thresholds (``low``, ``high``)."""
+    mean, std, score = reference(members, features, imu, desired)
+    ref = np.percentile(std, STD_REF_QUANTILE, axis=0)
+    std_ref = (float(ref[0]), float(ref[1]))
+    err = mean - command.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_std = np.where(ref > 0, std / np.where(ref > 0, ref, 1.0), 0.0).max(axis=1)
+    u_imu = score / features.score_ref if features.score_ref > 0 else np.zeros_like(score)
+    u = np.maximum(u_std, u_imu)
+    table = {
+        "members": len(members),
+        "std_ref_quantile": STD_REF_QUANTILE,
+        "std_ref": {"speed": std_ref[0], "curvature": std_ref[1]},
+        "imu_score_ref": features.score_ref,
+        "bins": {
+            "speed": _bins(std[:, 0], err[:, 0], bins),
+            "curvature": _bins(std[:, 1], err[:, 1], bins),
+        },
+        "thresholds": {"low": low, "high": high},
+        "over": {
+            name: {
+                "low": float(np.mean(x > low)),
+                "high": float(np.mean(x > high)),
+            }
+            for name, x in (("u", u), ("u_std", u_std), ("u_imu", u_imu))
+        },
+        "samples": len(desired),
+    }
+    return Calibration(std_ref, features.score_ref, table)
+
+
+def _run_all(session: ort.InferenceSession, imu: Any, desired: Any) -> list[Any]:
+    out: list[Any] = session.run(
+        list(mi.ENSEMBLE_OUTPUTS), {mi.INPUT_IMU: imu, mi.INPUT_DESIRED: desired}
+    )
+    return out
+
+
+def _parity(
+    got: list[Any], want: tuple[Any, Any, Any], path: Path, what: str
+) -> tuple[float, float]:
+    cmd = float(max(np.max(np.abs(got[0] - want[0])), np.max(np.abs(got[1] - want[1]))))
+    score = float(np.max(np.abs(got[2][:, 0] - want[2])))
+    if not (cmd <= PARITY_TOLERANCE and score <= SCORE_PARITY_TOLERANCE):
+        raise ParityError(
+            f"{path}: onnxruntime differs from the members in torch ({what}) by {cmd:.3g} "
+            f"(command, std; tolerance {PARITY_TOLERANCE}) and {score:.3g} (imu_score; "
+            f"tolerance {SCORE_PARITY_TOLERANCE}); no model written"
+        )
+    return cmd, score
+
+
+def export_ensemble(
+    members: list[LearnedIKD],
+    features: ImuFeatureRange,
+    calibration: Calibration,
+    path: str | Path,
+    *,
+    data_hash: str,
+    imu: npt.NDArray[np.float32],
+    desired: npt.NDArray[np.float32],
+    dynamic_batch: bool = True,
+    created: str | None = None,
+    latency: dict[str, Any] | None = None,
+) -> ExportReport:
+    """Export the members as one graph, check it against the members one by one in torch on
+    (imu, desired) (batch-1 sample by sample, and the dynamic twin in one batch), then write."""
+    path = Path(path)
+    if path.suffix != ".onnx":
+        raise ExportError(f"{path}: the model file must end in .onnx")
+    if desired.shape[0] == 0:
+        raise ExportError("parity needs at least one sample (the validation split is empty)")
+    for m in members:
+        m.eval()
+    graph = StackedEnsemble(members, features).eval()
+    meta = model_metadata("learned", data_hash, created, graph.imu_window, latency)
+    meta |= mi.expected_metadata("learned", graph.imu_window, ensemble=graph.k)
+    meta[mi.META_STD_REF] = ",".join(repr(x) for x in calibration.std_ref)
+    meta[mi.META_IMU_SCORE_REF] = repr(calibration.imu_score_ref)
+    imu = np.ascontiguousarray(imu, dtype=np.float32)
+    desired = np.ascontiguousarray(desired, dtype=np.float32)
+    want = reference(members, features, imu, desired)
+    data = _finish(
+        _to_onnx(graph, "learned", graph.imu_window, False, mi.ENSEMBLE_OUTPUTS), meta, path
+    )
+    s = ort.InferenceSession(data, session_options(), providers=["CPUExecutionProvider"])
+    rows = [_run_all(s, imu[i : i + 1], desired[i : i + 1]) for i in range(len(desired))]
+    got = [np.concatenate([r[j] for r in rows]) for j in range(3)]
+    parity, _ = _parity(got, want, path, "batch 1")
+    dyn_data = dyn_parity = None
+    if dynamic_batch:
+        dyn_data = _finish(
+            _to_onnx(graph, "learned", graph.imu_window, True, mi.ENSEMBLE_OUTPUTS, 2),
+            meta,
+            path,
+        )
+        sd = ort.InferenceSession(dyn_data, session_options(), providers=["CPUExecutionProvider"])
+        dyn_parity, _ = _parity(_run_all(sd, imu, desired), want, path, "dynamic batch")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _write_atomically(path, data)
+    dyn_path = None
+    if dyn_data is not None:
+        dyn_path = dynamic_path_for(path)
+        _write_atomically(dyn_path, dyn_data)
+    return ExportReport(
+        path=path,
+        dynamic_path=dyn_path,
+        opset=OPSET,
+        parity_samples=int(desired.shape[0]),
+        parity_max_abs=parity,
+        parity_dynamic_max_abs=dyn_parity,
+        metadata=meta,
+    )
