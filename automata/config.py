@@ -225,6 +225,17 @@ class ControllerConfig:
     samples: int = _num(100, 3, 2000)
     obstacle_margin: float = _num(0.05, 0.0, 1.0)  # m added around the footprint
     stop_margin: float = _num(0.3, 0.0, 5.0)  # m kept free ahead when stopping for an obstacle
+    # An ensemble model (automata train --ensemble K) says how sure it is: u, in units of its
+    # own validation calibration (1: its members' spread at the validation 95th percentile, or
+    # an IMU window at the edge of the training range). The baseline's weight in the command
+    # rises from 0 at uncertainty_low to 1 at uncertainty_high; a plain model ignores these.
+    uncertainty_low: float = _num(1.5, 0.0, 100.0)
+    uncertainty_high: float = _num(3.0, 0.01, 100.0)
+    # s: the shortest swing of that weight from 0 to 1 (a blend, not a jump).
+    uncertainty_blend_time: float = _num(0.2, 0.2, 10.0)
+    # The IMU score that counts as the edge of the known data (half-ranges of the training
+    # split's window features); null: the model's own (its training split's largest, ~1).
+    imu_z_max: float | None = _num(None, 0.1, 1000.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -842,6 +853,14 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
             "heartbeat.allow_sources",
             f"must name the senders when heartbeat.bind_host {hb.bind_host!r} is not loopback "
             "(anyone on that network could otherwise hold the deadman)",
+        )
+
+    ctl = cfg.controller
+    if ctl.uncertainty_low >= ctl.uncertainty_high:
+        report(
+            "controller.uncertainty_low",
+            f"{ctl.uncertainty_low:g} must be below controller.uncertainty_high "
+            f"{ctl.uncertainty_high:g}",
         )
 
     col = cfg.collect

@@ -397,7 +397,7 @@ class Runtime:
             pc = self.step_fn.policy.counters()
             extra = (
                 f" | {self.cfg.controller.mode} model {pc.model} fallback "
-                f"{pc.not_ready + pc.non_finite + pc.out_of_range}"
+                f"{pc.not_ready + pc.non_finite + pc.out_of_range}{pc.blend_line()}"
             )
         elif isinstance(self.step_fn, CollectStep) and self.step_fn.counters is not None:
             status = last.collect if isinstance(last, CollectResult) else None

@@ -80,6 +80,12 @@ controller:
   samples: 100              # candidate curvatures the baseline evaluates per step
   obstacle_margin: 0.05     # m added around the footprint in collision checks
   stop_margin: 0.3          # m kept free ahead of the bumper when stopping for an obstacle
+  # An ensemble model (automata train --ensemble K) blends towards the baseline's command when
+  # unsure; thresholds in units of the model's own validation calibration (a plain model: unused)
+  uncertainty_low: 1.5      # u where the baseline's weight starts to rise from 0
+  uncertainty_high: 3.0     # u from which the command is the baseline's
+  uncertainty_blend_time: 0.2  # s: the shortest full swing of that weight (a blend, not a jump)
+  imu_z_max: null           # IMU score at the edge of the known data; null: the model's own
 
 collect:
   drive: joystick           # joystick: the operator drives (the paper); random: the random

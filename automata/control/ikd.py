@@ -9,6 +9,11 @@ and runs it through an I/O binding onto preallocated arrays, so a step allocates
 for a model, the IMU window is ready (learned), the baseline is not stopping, and the output
 is finite and plausible; otherwise the baseline command, with the reason. Outputs are clamped
 to the car's limits. Every fallback is counted for the status line.
+
+An ensemble file (``automata train --ensemble K``) also returns its members' spread and the IMU
+window's out-of-range score; the policy then blends the model's command towards the
+baseline's as they rise (``uncertainty_blend``), and counts and reports the blend. A plain
+file runs exactly as before.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 from automata.config import CarConfig, ControllerConfig, ImuConfig
 from automata.control import model_interface as mi
 from automata.control.imu_window import ImuWindow
+from automata.control.uncertainty_blend import BlendSettings, UncertaintyBlend, blend, uncertainty
 from automata.messages import Command
 
 Mode = Literal["baseline", "ablation", "learned"]
@@ -111,14 +117,19 @@ class OnnxIkdModel:
     __slots__ = (
         "_binding",
         "_session",
+        "command_std",
         "desired_input",
+        "ensemble",
         "imu_input",
         "imu_rate_hz",
+        "imu_score",
+        "imu_score_ref",
         "imu_window",
         "kind",
         "metadata",
         "output",
         "path",
+        "std_ref",
     )
 
     def __init__(
@@ -145,12 +156,18 @@ class OnnxIkdModel:
         except _ORT_ERRORS as e:
             raise ModelLoadError(f"{self.path}: onnxruntime cannot load it: {e}") from e
         self.metadata = dict(self._session.get_modelmeta().custom_metadata_map)
-        differences = self._differences()
+        # An ensemble file's member count and calibration (None, zeros: a plain file).
+        self.ensemble: int | None = None
+        self.std_ref = (0.0, 0.0)
+        self.imu_score_ref = 0.0
+        differences = (*self._ensemble_differences(), *self._differences())
         if differences:
             raise ModelMismatch(self.path, differences)
         self.imu_input = np.zeros((1, imu_window, len(mi.IMU_CHANNELS)), dtype=np.float32)
         self.desired_input = np.zeros((1, 2), dtype=np.float32)
         self.output = np.zeros((1, 2), dtype=np.float32)
+        self.command_std = np.zeros((1, 2), dtype=np.float32)
+        self.imu_score = np.zeros((1, 1), dtype=np.float32)
         # Bound once: onnxruntime reads the inputs and writes the output in place each run.
         self._binding = self._session.io_binding()
         if kind == "learned":
@@ -159,13 +176,56 @@ class OnnxIkdModel:
         self._binding.bind_output(
             mi.OUTPUT_COMMAND, "cpu", 0, np.float32, [1, 2], self.output.ctypes.data
         )
+        if self.ensemble is not None:
+            self._binding.bind_output(
+                mi.OUTPUT_COMMAND_STD, "cpu", 0, np.float32, [1, 2], self.command_std.ctypes.data
+            )
+            self._binding.bind_output(
+                mi.OUTPUT_IMU_SCORE, "cpu", 0, np.float32, [1, 1], self.imu_score.ctypes.data
+            )
         self.imu_input[..., 2] = -9.81  # at rest, as the VN-100 reports gravity
         for _ in range(WARMUP_RUNS):
             self.run()
 
+    def _ensemble_differences(self) -> list[str]:
+        """Parse an ensemble file's count and calibration; what is wrong with them."""
+        text = self.metadata.get(mi.META_ENSEMBLE)
+        if text is None:
+            return []
+        out = []
+        if self.kind != "learned":
+            out.append(f"{mi.META_ENSEMBLE}: only a learned model can be an ensemble")
+        try:
+            self.ensemble = int(text)
+        except ValueError:
+            return [*out, f"{mi.META_ENSEMBLE}: expected a member count, got {text!r}"]
+        if self.ensemble < 1:
+            out.append(f"{mi.META_ENSEMBLE}: expected >= 1 member, got {self.ensemble}")
+        try:
+            refs = tuple(float(x) for x in self.metadata.get(mi.META_STD_REF, "").split(","))
+        except ValueError:
+            refs = ()
+        if len(refs) != 2 or not all(math.isfinite(r) and r >= 0.0 for r in refs):
+            got = self.metadata.get(mi.META_STD_REF)
+            out.append(f"{mi.META_STD_REF}: expected two stds >= 0 (speed,curvature), got {got!r}")
+        else:
+            self.std_ref = (refs[0], refs[1])
+        try:
+            score_ref = float(self.metadata.get(mi.META_IMU_SCORE_REF, "nan"))
+        except ValueError:
+            score_ref = math.nan
+        if not (math.isfinite(score_ref) and score_ref > 0.0):
+            got = self.metadata.get(mi.META_IMU_SCORE_REF)
+            out.append(f"{mi.META_IMU_SCORE_REF}: expected a score > 0, got {got!r}")
+        else:
+            self.imu_score_ref = score_ref
+        return out
+
     def _differences(self) -> tuple[str, ...]:
         out = []
-        expected = mi.expected_metadata(self.kind, self.imu_window, self.imu_rate_hz)
+        expected = mi.expected_metadata(
+            self.kind, self.imu_window, self.imu_rate_hz, ensemble=self.ensemble
+        )
         for key, want in expected.items():
             got = self.metadata.get(key)
             if got is None:
@@ -184,14 +244,14 @@ class OnnxIkdModel:
             else:
                 out.extend(_tensor_differences(f"input {name!r}", got_inputs[name], dims))
         got_outputs = {o.name: o for o in self._session.get_outputs()}
-        if mi.OUTPUT_COMMAND not in got_outputs:
-            out.append(f"output {mi.OUTPUT_COMMAND!r}: missing (got {sorted(got_outputs)})")
-        else:
-            out.extend(
-                _tensor_differences(
-                    f"output {mi.OUTPUT_COMMAND!r}", got_outputs[mi.OUTPUT_COMMAND], [2]
-                )
-            )
+        want_outputs = {mi.OUTPUT_COMMAND: [2]}
+        if self.ensemble is not None:
+            want_outputs |= {mi.OUTPUT_COMMAND_STD: [2], mi.OUTPUT_IMU_SCORE: [1]}
+        for name, dims in want_outputs.items():
+            if name not in got_outputs:
+                out.append(f"output {name!r}: missing (got {sorted(got_outputs)})")
+            else:
+                out.extend(_tensor_differences(f"output {name!r}", got_outputs[name], dims))
         return tuple(out)
 
     def run(self) -> None:
@@ -235,6 +295,10 @@ class PolicyOutput:
     source: Source
     fallback: str | None  # None when the mode's own source was used
     clamped: bool = False
+    # Ensemble models only: this step's uncertainty (calibration units) and the baseline's
+    # weight w in the command, (1 - w) * model + w * baseline. None, 0.0 otherwise.
+    uncertainty: float | None = None
+    blend: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -247,25 +311,52 @@ class PolicyCounters:
     non_finite: int  # the model produced NaN or inf
     out_of_range: int  # the model's output was far outside the car's limits
     clamped: int  # the model's command was clamped to the car's limits (and used)
+    # Ensemble models only, over the model steps: u above controller.uncertainty_low, the
+    # command entirely the baseline's (w = 1), and the mean baseline weight w.
+    uncertain: int = 0
+    on_baseline: int = 0
+    blend_mean: float = 0.0
+    blending: bool = False  # the model is an ensemble: the three above mean something
+
+    def blend_line(self) -> str:
+        """The blend's part of the status line ("" for a plain model)."""
+        if not self.blending:
+            return ""
+        return (
+            f" uncertain {self.uncertain} on baseline {self.on_baseline} "
+            f"mean w {self.blend_mean:.2f}"
+        )
 
 
 class IkdPolicy:
     """Turns the baseline's u_B into the command for the car, per the configured mode."""
 
     __slots__ = (
+        "_blend",
+        "_blend_sum",
         "_clamped",
+        "_imu_ref",
         "_model_steps",
         "_non_finite",
         "_not_ready",
+        "_on_baseline",
         "_out_of_range",
         "_stop",
+        "_uncertain",
         "max_curvature",
         "max_speed",
         "mode",
         "model",
     )
 
-    def __init__(self, mode: Mode, model: OnnxIkdModel | None, *, car: CarConfig) -> None:
+    def __init__(
+        self,
+        mode: Mode,
+        model: OnnxIkdModel | None,
+        *,
+        car: CarConfig,
+        blend: BlendSettings | None = None,
+    ) -> None:
         if mode == "baseline":
             if model is not None:
                 raise ValueError("baseline mode runs no model")
@@ -279,6 +370,17 @@ class IkdPolicy:
         self.max_curvature = car.max_curvature
         self._model_steps = self._not_ready = self._stop = 0
         self._non_finite = self._out_of_range = self._clamped = 0
+        self._uncertain = self._on_baseline = 0
+        self._blend_sum = 0.0
+        # Only an ensemble file says how sure it is; a plain one runs as it always did.
+        settings = blend or BlendSettings()
+        plain = model is None or model.ensemble is None
+        self._blend = None if plain else UncertaintyBlend(settings)
+        self._imu_ref = (
+            0.0
+            if model is None
+            else (settings.imu_z_max if settings.imu_z_max is not None else model.imu_score_ref)
+        )
 
     @classmethod
     def from_config(cls, controller: ControllerConfig, car: CarConfig, imu: ImuConfig) -> IkdPolicy:
@@ -288,10 +390,18 @@ class IkdPolicy:
         if controller.model is None:
             raise ModelLoadError(f"controller.model: required in {controller.mode} mode")
         model = OnnxIkdModel(controller.model, controller.mode, imu_rate_hz=imu.rate_hz)
-        return cls(controller.mode, model, car=car)
+        return cls(controller.mode, model, car=car, blend=blend_settings(controller))
 
     def command(self, desired: Command, imu: ImuWindow | None, now_ns: int) -> PolicyOutput:
         """u for this step from the baseline's ``desired`` u_B and the IMU window at ``now_ns``."""
+        out = self._command(desired, imu, now_ns)
+        if self._blend is not None and out.source == "baseline":
+            # A fallback made the command the baseline's: the blend resumes from w = 1, so
+            # the model's command glides back in instead of jumping.
+            self._blend.on_baseline(now_ns)
+        return out
+
+    def _command(self, desired: Command, imu: ImuWindow | None, now_ns: int) -> PolicyOutput:
         model = self.model
         if model is None:
             return PolicyOutput(desired, "baseline", None)
@@ -324,7 +434,27 @@ class IkdPolicy:
         self._model_steps += 1
         if clamped:
             self._clamped += 1
-        return PolicyOutput(Command(v_c, c_c), "model", None, clamped)
+        if self._blend is None:
+            return PolicyOutput(Command(v_c, c_c), "model", None, clamped)
+        return self._blended(model, desired, Command(v_c, c_c), clamped, now_ns)
+
+    def _blended(
+        self, model: OnnxIkdModel, desired: Command, command: Command, clamped: bool, now_ns: int
+    ) -> PolicyOutput:
+        assert self._blend is not None
+        std = (float(model.command_std[0, 0]), float(model.command_std[0, 1]))
+        u = uncertainty(std, float(model.imu_score[0, 0]), model.std_ref, self._imu_ref)
+        w = self._blend.update(u, now_ns)
+        if u > self._blend.low:
+            self._uncertain += 1
+        if w >= 1.0:
+            self._on_baseline += 1
+        self._blend_sum += w
+        # Both ends already lie within the car's limits, so every blend of them does too.
+        out = Command(
+            blend(command.speed, desired.speed, w), blend(command.curvature, desired.curvature, w)
+        )
+        return PolicyOutput(out, "model", None, clamped, u, w)
 
     def counters(self) -> PolicyCounters:
         """A snapshot of the step counts."""
@@ -335,4 +465,18 @@ class IkdPolicy:
             non_finite=self._non_finite,
             out_of_range=self._out_of_range,
             clamped=self._clamped,
+            uncertain=self._uncertain,
+            on_baseline=self._on_baseline,
+            blend_mean=self._blend_sum / self._model_steps if self._model_steps else 0.0,
+            blending=self._blend is not None,
         )
+
+
+def blend_settings(controller: ControllerConfig) -> BlendSettings:
+    """The blend's settings from the ``controller`` config keys."""
+    return BlendSettings(
+        low=controller.uncertainty_low,
+        high=controller.uncertainty_high,
+        blend_time_s=controller.uncertainty_blend_time,
+        imu_z_max=controller.imu_z_max,
+    )

@@ -25,6 +25,10 @@ def record_step(writer: RecordingWriter, result: StepResult, now_ns: int) -> Non
             "autonomous": final.autonomous,
             "source": None if result.policy is None else result.policy.source,
             "fallback": None if result.policy is None else result.policy.fallback,
+            # Ensemble models: the step's uncertainty and the baseline's weight in the command
+            # (null and 0 otherwise; recordings from before these fields lack them).
+            "uncertainty": None if result.policy is None else result.policy.uncertainty,
+            "blend": 0.0 if result.policy is None else result.policy.blend,
         },
     )
     if isinstance(result, CollectResult) and result.collect is not None:
