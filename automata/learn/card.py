@@ -56,6 +56,46 @@ def _latency_text(data: dict[str, Any]) -> str:
     )
 
 
+def _calibration_rows(cal: dict[str, Any] | None) -> list[str]:
+    """The ensemble's calibration: predicted std against the real error of the mean."""
+    if not cal:
+        return []
+    ref = cal["std_ref"]
+    rows = [
+        "## Uncertainty calibration",
+        "",
+        f"- {cal['members']} members; u = the larger of command_std / its validation "
+        f"p{cal['std_ref_quantile']:g} (speed {ref['speed']:.4f} m/s, curvature "
+        f"{ref['curvature']:.4f} 1/m) and imu_score / {cal['imu_score_ref']:.3f} (the training "
+        f"split's largest); {cal['samples']} validation samples",
+        "",
+    ]
+    units = {"speed": "m/s", "curvature": "1/m"}
+    for output, bins in cal["bins"].items():
+        u = units.get(output, "")
+        rows += [
+            f"| {output}: predicted std ({u}) | mean std | RMSE of the mean ({u}) | samples |",
+            "|---|---:|---:|---:|",
+            *(
+                f"| {b['std_lo']:.4f} - {b['std_hi']:.4f} | {b['mean_std']:.4f} | "
+                f"{b['rmse']:.4f} | {b['samples']} |"
+                for b in bins
+            ),
+            "",
+        ]
+    th = cal["thresholds"]
+    rows += [
+        f"| share of validation samples over | low ({th['low']:g}) | high ({th['high']:g}) |",
+        "|---|---:|---:|",
+        *(
+            f"| {name} | {v['low'] * 100:.1f} % | {v['high'] * 100:.1f} % |"
+            for name, v in cal["over"].items()
+        ),
+        "",
+    ]
+    return rows
+
+
 def render_markdown(card: dict[str, Any]) -> str:
     model, data, training, export = card["model"], card["data"], card["training"], card["export"]
     stop = "stopped early" if training["stopped_early"] else "all epochs"
@@ -97,6 +137,7 @@ def render_markdown(card: dict[str, Any]) -> str:
         "",
         *_rmse_rows(card["metrics"]["validation_rmse"]),
         "",
+        *_calibration_rows(card.get("calibration")),
         "## Export",
         "",
         f"- onnxruntime vs torch on {export['parity_samples']} validation samples: max abs "

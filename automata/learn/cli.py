@@ -71,6 +71,16 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
         )
         parser.add_argument("--seed", type=int, default=d.seed)
         parser.add_argument(
+            "--ensemble",
+            type=int,
+            default=None,
+            metavar="K",
+            help="train K learned members (seeds seed..seed+K-1) and export them as one graph "
+            "that also returns their spread (command_std) and the IMU window's out-of-range "
+            "score (imu_score): the policy then blends towards the baseline when unsure "
+            "(default: one plain model)",
+        )
+        parser.add_argument(
             "--h-speed", type=float, default=d.h_speed, help="loss weight of the speed error"
         )
         parser.add_argument(
@@ -246,6 +256,8 @@ def _train(args: argparse.Namespace) -> int:
         h_curvature=args.h_curvature,
         threads=args.threads,
     )
+    if args.ensemble is not None:
+        return _train_ensemble(args, ds, cfg)
     order = [args.kind, *(k for k in _KINDS if k != args.kind)]
     results = {k: train(k, ds, cfg, progress=not args.no_progress) for k in order}
     table = validation_table(ds, results)
@@ -263,6 +275,74 @@ def _train(args: argparse.Namespace) -> int:
         out,
         data=ds.summary(),
         training=checkpoint.training_record(main),
+        validation_rmse={k: dataclasses.asdict(v) for k, v in table.items()},
+        val_imu=ds.imu[va],
+        val_desired=ds.desired[va],
+        dynamic_batch=not args.no_dynamic,
+    )
+    _print_release(rel, extra=[ckpt, plot])
+    return 0
+
+
+def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
+    from automata.config import ControllerConfig
+    from automata.learn import checkpoint
+    from automata.learn.ensemble import ImuFeatureRange, calibrate, reference, train_ensemble
+    from automata.learn.metrics import format_table, rmse
+    from automata.learn.nets import LearnedIKD
+    from automata.learn.release import release_ensemble
+    from automata.learn.train import ideal_loss, plot_losses, train, validation_table
+
+    if args.kind != "learned":
+        raise LearnError("--ensemble: only the learned model (--kind learned) has members")
+    out: Path = args.out
+    members = train_ensemble(ds, args.ensemble, cfg, progress=not args.no_progress)
+    results = {"learned": members[0], "ablation": train("ablation", ds, cfg)}
+    table = validation_table(ds, results)
+    tr, va = ds.train_index, ds.val_index
+    features = ImuFeatureRange.fit(ds.imu[tr])
+    models = [m.model for m in members if isinstance(m.model, LearnedIKD)]
+    mean, _, _ = reference(models, features, ds.imu[va], ds.desired[va])
+    table = {f"ensemble of {args.ensemble}": rmse(mean.astype("float32"), ds.command[va]), **table}
+    print(format_table(table))
+    defaults = ControllerConfig()
+    cal = calibrate(
+        models,
+        features,
+        ds.imu[va],
+        ds.desired[va],
+        ds.command[va],
+        low=defaults.uncertainty_low,
+        high=defaults.uncertainty_high,
+    )
+    over = cal.table["over"]["u"]
+    print(
+        f"uncertainty on validation: {over['low'] * 100:.1f} % over {defaults.uncertainty_low:g}, "
+        f"{over['high'] * 100:.1f} % over {defaults.uncertainty_high:g}"
+    )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # The checkpoint holds member 0 (the plain model of --seed); the ensemble is its file.
+    ckpt = out.with_suffix(".pt")
+    checkpoint.save(ckpt, members[0], ds, table)
+    plot = plot_losses(
+        {f"member {i}": m for i, m in enumerate(members)},
+        out.with_name(out.stem + ".loss.png"),
+        baseline=ideal_loss(ds, cfg),
+    )
+    training = checkpoint.training_record(members[0])
+    training["ensemble"] = {
+        "members": args.ensemble,
+        "seeds": [m.config.seed for m in members],
+        "best_epochs": [m.best_epoch for m in members],
+        "seconds": sum(m.seconds for m in members),
+    }
+    rel = release_ensemble(
+        models,
+        features,
+        cal,
+        out,
+        data=ds.summary(),
+        training=training,
         validation_rmse={k: dataclasses.asdict(v) for k, v in table.items()},
         val_imu=ds.imu[va],
         val_desired=ds.desired[va],

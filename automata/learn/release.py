@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -14,6 +14,10 @@ from torch import nn
 from automata.control import model_interface as mi
 from automata.learn.card import build_card, write_card
 from automata.learn.export import PARITY_TOLERANCE, ExportReport, export
+
+if TYPE_CHECKING:
+    from automata.learn.ensemble import Calibration, ImuFeatureRange
+    from automata.learn.nets import LearnedIKD
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,5 +78,57 @@ def release(
             "dynamic_file": report.dynamic_path.name if report.dynamic_path else None,
         },
     )
+    card_json, card_md = write_card(report.path, card)
+    return Release(report, card_json, card_md)
+
+
+def release_ensemble(
+    members: list[LearnedIKD],
+    features: ImuFeatureRange,
+    calibration: Calibration,
+    out: Path,
+    *,
+    data: dict[str, Any],
+    training: dict[str, Any],
+    validation_rmse: dict[str, dict[str, float]],
+    val_imu: npt.NDArray[np.float32],
+    val_desired: npt.NDArray[np.float32],
+    dynamic_batch: bool = True,
+) -> Release:
+    """Export the members as one ensemble graph with parity, then write its card (with the
+    calibration table)."""
+    from automata.learn.ensemble import export_ensemble
+
+    report = export_ensemble(
+        members,
+        features,
+        calibration,
+        out,
+        data_hash=data["content_hash"],
+        imu=val_imu,
+        desired=val_desired,
+        dynamic_batch=dynamic_batch,
+        latency=_latency(data),
+    )
+    card = build_card(
+        model_path=report.path,
+        model_sha256=hashlib.sha256(report.path.read_bytes()).hexdigest(),
+        kind="learned",
+        metadata=report.metadata,
+        inputs=[mi.INPUT_IMU, mi.INPUT_DESIRED],
+        output=", ".join(mi.ENSEMBLE_OUTPUTS),
+        data=data,
+        training=training,
+        validation_rmse=validation_rmse,
+        export={
+            "opset": report.opset,
+            "parity_samples": report.parity_samples,
+            "parity_max_abs": report.parity_max_abs,
+            "parity_dynamic_max_abs": report.parity_dynamic_max_abs,
+            "parity_tolerance": PARITY_TOLERANCE,
+            "dynamic_file": report.dynamic_path.name if report.dynamic_path else None,
+        },
+    )
+    card["calibration"] = calibration.table
     card_json, card_md = write_card(report.path, card)
     return Release(report, card_json, card_md)
