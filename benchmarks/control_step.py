@@ -8,7 +8,11 @@
   4 -> 32 -> 32 -> 2) with onnxruntime (the car's path: ``OnnxIkdModel.infer``), with torch
   eager on CPU (the same weights in an ``nn.Sequential``, one thread, inference mode), and with
   the numpy reference forward pass;
-- step: tracker update + carrot + baseline + learned IKD policy with a ready IMU window.
+- step: tracker update + carrot + baseline + learned IKD policy with a ready IMU window;
+- ensemble: ``--ensemble K`` (default 4) paper-sized learned members exported by
+  ``automata.learn.ensemble`` as one stacked graph (mean, std and IMU score in one call), in
+  the same run as the single model, with the ratio (goal <= 2x); beside it, K calls of the
+  single model (what K separate models would cost) and the full step with the blending policy.
 
 The ONNX graph is built by ``tests/control/onnx_models.py`` with the op sequence the torch
 exporter writes for ``automata.learn.nets`` (the IMU standardisation folded into the first
@@ -61,6 +65,10 @@ KEYS = (
     "numpy_p99_us",
     "step_p50_us",
     "step_p99_us",
+    "ensemble_p50_us",
+    "ensemble_p99_us",
+    "ensemble_step_p50_us",
+    "ensemble_step_p99_us",
 )
 
 
@@ -131,10 +139,44 @@ def torch_module(w: IkdWeights) -> Callable[[torch.Tensor, torch.Tensor], torch.
     return run
 
 
+def ensemble_model(tmp: Path, k: int, rng: np.random.Generator) -> Path:
+    """K paper-sized learned members (random weights, seeds 0..K-1) as one stacked graph."""
+    from automata.learn.ensemble import (
+        Calibration,
+        ImuFeatureRange,
+        export_ensemble,
+    )
+    from automata.learn.nets import LearnedIKD, Normalisation
+
+    imu = rng.normal(0.0, 1.0, (64, IMU_WINDOW, 6)).astype(np.float32)
+    imu[..., 2] -= 9.81
+    desired = rng.uniform([0.5, -1.0], [3.0, 1.0], (64, 2)).astype(np.float32)
+    norm = Normalisation.fit(imu, desired, desired * 1.1)
+    members = []
+    for seed in range(k):
+        torch.manual_seed(seed)
+        members.append(LearnedIKD(norm).eval())
+    features = ImuFeatureRange.fit(imu, norm.imu_mean)
+    cal = Calibration((0.1, 0.1), features.score_ref, {})
+    path = tmp / "ensemble.onnx"
+    export_ensemble(
+        members,
+        features,
+        cal,
+        path,
+        data_hash="bench",
+        imu=imu[:8],
+        desired=desired[:8],
+        dynamic_batch=False,
+    )
+    return path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer calls (a smoke run)")
+    parser.add_argument("--ensemble", type=int, default=4, metavar="K", help="members")
     args = parser.parse_args()
     scale = 0.1 if args.quick else 1.0
     n_fast, n_slow = int(20000 * scale), int(3000 * scale)
@@ -197,6 +239,24 @@ def main() -> None:
             decision = baseline.decide(pose_msgs[k], tracker.carrot(), speed=2.0, scan=scans[k])
             return policy.command(decision.command, window, t_ns)
 
+        ensemble = OnnxIkdModel(ensemble_model(Path(tmp), args.ensemble, rng), "learned")
+        ens_policy = IkdPolicy("learned", ensemble, car=car)
+        k = args.ensemble
+
+        def k_singles(_: int) -> object:
+            for _ in range(k):
+                model.infer(2.0, 0.5, imu)
+            return None
+
+        def ensemble_step(i: int) -> object:
+            k = i % 40
+            p = poses[k]
+            if k == 0:
+                tracker.reset()
+            tracker.update(p.x, p.y)
+            decision = baseline.decide(pose_msgs[k], tracker.carrot(), speed=2.0, scan=scans[k])
+            return ens_policy.command(decision.command, window, t_ns + i * 25_000_000)
+
         figures: dict[str, float] = {}
         for name, fn, n in (
             ("baseline", run_baseline, n_slow),
@@ -205,12 +265,20 @@ def main() -> None:
             ("torch", torch_call, n_slow),
             ("numpy", lambda _: forward(weights, desired_np, imu[None]), n_slow),
             ("step", full_step, n_slow),
+            ("ensemble", lambda _: ensemble.infer(2.0, 0.5, imu), n_fast),
+            ("k_singles", k_singles, n_slow),
+            ("ensemble_step", ensemble_step, n_slow),
         ):
             figures[f"{name}_p50_us"], figures[f"{name}_p99_us"] = measure(fn, n)
         assert policy.command(Command(2.0, 0.5), window, t_ns).source == "model"
 
+    ratio_p50 = figures["ensemble_p50_us"] / figures["onnx_p50_us"]
+    ratio_p99 = figures["ensemble_p99_us"] / figures["onnx_p99_us"]
     if args.json:
-        print(json.dumps({k: round(figures[k], 2) for k in KEYS}))
+        out = {k: round(figures[k], 2) for k in KEYS}
+        out |= {"ensemble_members": k, "ensemble_ratio_p50": round(ratio_p50, 2)}
+        out["ensemble_ratio_p99"] = round(ratio_p99, 2)
+        print(json.dumps(out))
         return
     print(f"control step latency, {n_slow} calls ({n_fast} for onnx), us per call")
     print(f"{'':12}{'p50':>10}{'p99':>10}   target")
@@ -221,11 +289,15 @@ def main() -> None:
         "torch": "",
         "numpy": "",
         "step": "p99 <= 1000",
+        "ensemble": f"{k} members, one stacked graph: <= 2x onnx",
+        "k_singles": f"{k} calls of the single model (K separate models)",
+        "ensemble_step": "step with the ensemble and the blend",
     }
     for name, target in targets.items():
         p50, p99 = figures[f"{name}_p50_us"], figures[f"{name}_p99_us"]
         print(f"{name:12}{p50:10.1f}{p99:10.1f}   {target}")
     print(f"onnx / torch p50: {figures['onnx_p50_us'] / figures['torch_p50_us']:.2f}")
+    print(f"ensemble of {k} / single onnx: p50 {ratio_p50:.2f}x, p99 {ratio_p99:.2f}x (goal <= 2)")
     print(
         "max |difference| vs numpy: onnx "
         f"{np.abs(onnx_out - numpy_out).max():.1e}, torch {np.abs(torch_out - numpy_out).max():.1e}"

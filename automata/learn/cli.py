@@ -300,7 +300,7 @@ def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
     results = {"learned": members[0], "ablation": train("ablation", ds, cfg)}
     table = validation_table(ds, results)
     tr, va = ds.train_index, ds.val_index
-    features = ImuFeatureRange.fit(ds.imu[tr])
+    features = ImuFeatureRange.fit(ds.imu[tr], members[0].norm.imu_mean)
     models = [m.model for m in members if isinstance(m.model, LearnedIKD)]
     mean, _, _ = reference(models, features, ds.imu[va], ds.desired[va])
     table = {f"ensemble of {args.ensemble}": rmse(mean.astype("float32"), ds.command[va]), **table}

@@ -62,11 +62,15 @@ SCORE_PARITY_TOLERANCE: Final = 1e-3
 MAX_MEMBERS: Final = 16
 
 
-def window_features(imu: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
-    """The summary features of windows [N, W, 6]: per-channel mean then std over the window
-    [N, 12] (the graph computes the same)."""
-    x = imu.astype(np.float64)
-    return np.concatenate([x.mean(axis=1), x.std(axis=1)], axis=1)
+def window_features(
+    imu: npt.NDArray[np.float32], offset: npt.NDArray[np.float32]
+) -> npt.NDArray[np.float64]:
+    """The summary features of windows [N, W, 6] about ``offset`` (the training split's
+    per-channel mean): the mean, then the mean square, of (x - offset) per channel [N, 12].
+    The mean square is the vibration level and the bias together; the graph computes the
+    same with one matrix product."""
+    x = imu.astype(np.float64) - offset.astype(np.float64)
+    return np.concatenate([x.mean(axis=1), (x * x).mean(axis=1)], axis=1)
 
 
 @dataclass(frozen=True)
@@ -74,32 +78,45 @@ class ImuFeatureRange:
     """Where the training split's window features lie: the middle and half-width of each
     feature's range, and the largest score any training window got (1 up to rounding)."""
 
+    offset: npt.NDArray[np.float32]  # [6] the training split's per-channel IMU mean
     center: npt.NDArray[np.float32]  # [12]
     scale: npt.NDArray[np.float32]
     score_ref: float
 
     @staticmethod
-    def fit(imu: npt.NDArray[np.float32]) -> ImuFeatureRange:
-        f = window_features(imu)
+    def fit(imu: npt.NDArray[np.float32], offset: npt.NDArray[np.float32]) -> ImuFeatureRange:
+        f = window_features(imu, offset)
         lo, hi = f.min(axis=0), f.max(axis=0)
         center = (lo + hi) / 2
         scale = np.maximum((hi - lo) / 2, MIN_FEATURE_SCALE)
         ref = float(np.max(np.abs(f - center) / scale))
-        return ImuFeatureRange(center.astype(np.float32), scale.astype(np.float32), ref)
+        return ImuFeatureRange(
+            offset.astype(np.float32), center.astype(np.float32), scale.astype(np.float32), ref
+        )
 
     def score(self, imu: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
         """The largest feature distance in half-ranges per window [N] (the graph's imu_score)."""
-        z = np.abs(window_features(imu) - self.center) / self.scale
+        z = np.abs(window_features(imu, self.offset) - self.center) / self.scale
         out: npt.NDArray[np.float64] = z.max(axis=1)
         return out
 
 
-class StackedEnsemble(nn.Module):
-    """K ``LearnedIKD`` members with stacked weights: (imu, desired) -> (command mean,
-    command std, imu_score). Members must share the normalisation (trained on one split)."""
+def _block_diagonal(blocks: list[Tensor]) -> Tensor:
+    out: Tensor = torch.block_diag(*blocks)  # type: ignore[no-untyped-call]
+    return out
 
-    feature_center: Tensor
-    feature_scale: Tensor
+
+class StackedEnsemble(nn.Module):
+    """K ``LearnedIKD`` members as 2-D matrix products: (imu, desired) -> (command mean,
+    command std, imu_score). Members must share the normalisation (trained on one split).
+
+    Every layer of the K members is one MatMul + Add (+ Relu), which onnxruntime fuses into
+    one Gemm: the first layer [600, H] once when the members share it (``train_ensemble``
+    trains them so) or concatenated [600, K*H]; the second concatenated [H, K*H] (block
+    diagonal [K*H, K*H] without a shared first layer); the small later layers block diagonal,
+    whose zero blocks cost less than the ops a batched form adds. The desired standardisation
+    and the output scaling are folded into the head's first and last layers.
+    """
 
     def __init__(self, members: list[LearnedIKD], features: ImuFeatureRange) -> None:
         super().__init__()
@@ -107,64 +124,105 @@ class StackedEnsemble(nn.Module):
             raise ValueError(f"an ensemble has 1..{MAX_MEMBERS} members, got {len(members)}")
         ref = members[0]
         for m in members[1:]:
-            for name in ("imu_mean", "imu_std", "desired_mean", "desired_std"):
-                if not torch.equal(getattr(m, name), getattr(ref, name)):
-                    raise ValueError(f"ensemble members differ in {name}: train them on one split")
-            for name in ("correction_mean", "correction_std"):
+            for name in (
+                "imu_mean",
+                "imu_std",
+                "desired_mean",
+                "desired_std",
+                "correction_mean",
+                "correction_std",
+            ):
                 if not torch.equal(getattr(m, name), getattr(ref, name)):
                     raise ValueError(f"ensemble members differ in {name}: train them on one split")
         self.k = len(members)
         self.imu_window = ref.imu_window
         self.kind: mi.ModelKind = "learned"
-        self.scaling = ref  # the shared desired standardisation and output scaling
+
+        def lin(m: LearnedIKD, seq: str, i: int) -> tuple[Tensor, Tensor]:
+            layer = getattr(m, seq)[i]
+            assert isinstance(layer, nn.Linear)
+            return layer.weight.double().T, layer.bias.double()  # [in, out], [out]
+
+        w0, b0 = lin(ref, "encoder", 0)
+        self.shared_first = all(
+            torch.equal(w, w0) and torch.equal(b, b0)
+            for w, b in (lin(m, "encoder", 0) for m in members[1:])
+        )
+
+        def param(t: Tensor) -> nn.Parameter:
+            return nn.Parameter(t.float().contiguous(), requires_grad=False)
+
         with torch.no_grad():
             mean = ref.imu_mean.double().repeat(ref.imu_window)  # [600], channel fastest
             std = ref.imu_std.double().repeat(ref.imu_window)
+            firsts = members[:1] if self.shared_first else members
             w1, b1 = [], []
-            for m in members:
-                first = m.encoder[0]
-                assert isinstance(first, nn.Linear)
-                w = first.weight.double() / std
-                w1.append(w)
-                b1.append(first.bias.double() - (first.weight.double() * (mean / std)).sum(dim=1))
-            self.hidden = int(w1[0].shape[0])
-            self.w1 = nn.Parameter(torch.cat(w1, dim=0).T.float().contiguous())  # [600, K*H]
-            self.b1 = nn.Parameter(torch.cat(b1).float())
-            self.layers = nn.ParameterList()
-            # encoder[2], encoder[4], head[0], head[2], head[4]: the per-member Linear layers
-            for seq, idx in (("encoder", 2), ("encoder", 4), ("head", 0), ("head", 2), ("head", 4)):
-                lins = [getattr(m, seq)[idx] for m in members]
-                self.layers.append(
-                    nn.Parameter(torch.stack([lin.weight.T for lin in lins]).contiguous())
-                )
-                self.layers.append(nn.Parameter(torch.stack([lin.bias[None, :] for lin in lins])))
-        center = torch.from_numpy(features.center.copy())
-        scale = torch.from_numpy(features.scale.copy())
-        self.register_buffer("feature_center", center)
-        self.register_buffer("feature_scale", scale)
+            for m in firsts:  # the IMU standardisation folded in, as FoldedLearnedIKD does
+                w, b = lin(m, "encoder", 0)
+                w1.append(w / std[:, None])
+                b1.append(b - ((mean / std)[:, None] * w).sum(dim=0))
+            self.w1, self.b1 = param(torch.cat(w1, dim=1)), param(torch.cat(b1))
+            l2 = [lin(m, "encoder", 2) for m in members]
+            w2 = [w for w, _ in l2]
+            self.w2 = param(torch.cat(w2, dim=1) if self.shared_first else _block_diagonal(w2))
+            self.b2 = param(torch.cat([b for _, b in l2]))
+            l3 = [lin(m, "encoder", 4) for m in members]
+            self.w3 = param(_block_diagonal([w for w, _ in l3]))
+            self.b3 = param(torch.cat([b for _, b in l3]))
+            # Head layer 1 on [embeddings (K*2), raw desired (2)]: (d - dm) / ds folded in.
+            h1 = [lin(m, "head", 0) for m in members]
+            dm, ds = ref.desired_mean.double(), ref.desired_std.double()
+            emb = _block_diagonal([w[:2] for w, _ in h1])
+            des = torch.cat([w[2:] / ds[:, None] for w, _ in h1], dim=1)
+            self.h1 = param(torch.cat([emb, des], dim=0))
+            self.hb1 = param(
+                torch.cat([b - ((dm / ds)[:, None] * w[2:]).sum(dim=0) for w, b in h1])
+            )
+            h2 = [lin(m, "head", 2) for m in members]
+            self.h2 = param(_block_diagonal([w for w, _ in h2]))
+            self.hb2 = param(torch.cat([b for _, b in h2]))
+            # Last layer: each member's correction in SI units (out * std + mean folded in) as
+            # its deviation from the members' mean, then the mean itself: [B, K*2 + 2], all
+            # linear in the last hidden layer, so the mean costs no op of its own.
+            cs, cm = ref.correction_std.double(), ref.correction_mean.double()
+            h3 = [lin(m, "head", 4) for m in members]
+            w = _block_diagonal([w * cs[None, :] for w, _ in h3])  # [K*32, K*2]
+            bias = torch.cat([b * cs + cm for _, b in h3])  # [K*2]
+            to_mean = torch.eye(2, dtype=torch.float64).repeat(self.k, 1) / self.k  # [K*2, 2]
+            centring = torch.eye(2 * self.k, dtype=torch.float64) - to_mean.repeat(1, self.k)
+            self.h3 = param(torch.cat([w @ centring, w @ to_mean], dim=1))
+            self.hb3 = param(torch.cat([bias @ centring, bias @ to_mean]))
+            self.to_mean = param(to_mean)  # deviations^2 [B, K*2] -> variance [B, 2]
+            # IMU features: the window's per-channel mean and mean square about the training
+            # mean (no cancellation in float32) by one matrix product, already as distances
+            # from the training range's middle in half-ranges.
+            n = ref.imu_window * 6
+            inv = 1.0 / torch.from_numpy(features.scale.astype(np.float64))
+            avg = torch.zeros(2 * n, 12, dtype=torch.float64)
+            for c in range(6):
+                avg[c:n:6, c] = 1.0 / ref.imu_window
+                avg[n + c :: 6, 6 + c] = 1.0 / ref.imu_window
+            self.avg = param(avg * inv[None, :])
+            self.avg_bias = param(-torch.from_numpy(features.center.astype(np.float64)) * inv)
+            offset = torch.from_numpy(features.offset).double().repeat(ref.imu_window)
+            self.imu_offset = param(offset)
         self.features = features
 
     def forward(self, imu: Tensor, desired: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         b = imu.shape[0]
         x = imu.reshape(b, self.imu_window * 6)
-        h = torch.relu(x @ self.w1 + self.b1)  # [B, K*H]
-        h = h.reshape(b, self.k, self.hidden).transpose(0, 1)  # [K, B, H]
-        p = list(self.layers)
-        h = torch.relu(h @ p[0] + p[1])
-        e = h @ p[2] + p[3]  # [K, B, 2]: each member's embedding
-        dn = self.scaling._desired(desired).unsqueeze(0).expand(self.k, b, 2)
-        z = torch.relu(torch.cat([e, dn], dim=2) @ p[4] + p[5])
-        z = torch.relu(z @ p[6] + p[7])
-        out = z @ p[8] + p[9]  # [K, B, 2] standardised corrections
-        sc = self.scaling
-        cmd = desired.unsqueeze(0) + out * sc.correction_std + sc.correction_mean
-        mean = cmd.mean(dim=0)
-        std = (cmd - mean).square().mean(dim=0).sqrt()
-        m = imu.mean(dim=1)  # [B, 6]
-        s = (imu - m.unsqueeze(1)).square().mean(dim=1).sqrt()
-        f = torch.cat([m, s], dim=1)
-        score = ((f - self.feature_center).abs() / self.feature_scale).amax(dim=1, keepdim=True)
-        return mean, std, score
+        h = torch.relu(x @ self.w1 + self.b1)  # [B, H] shared, or [B, K*H]
+        h = torch.relu(h @ self.w2 + self.b2)  # [B, K*H]
+        e = h @ self.w3 + self.b3  # [B, K*2]: each member's embedding
+        z = torch.relu(torch.cat([e, desired], dim=1) @ self.h1 + self.hb1)
+        z = torch.relu(z @ self.h2 + self.hb2)
+        out = z @ self.h3 + self.hb3  # [B, K*2 + 2]: deviations from the mean, the mean
+        dev, correction = out[:, : 2 * self.k], out[:, 2 * self.k :]
+        std = ((dev * dev) @ self.to_mean).sqrt()
+        xc = x - self.imu_offset
+        z_imu = torch.cat([xc, xc * xc], dim=1) @ self.avg + self.avg_bias  # [B, 12]
+        score = z_imu.abs().amax(dim=1, keepdim=True)
+        return desired + correction, std, score
 
 
 def reference(
@@ -184,14 +242,33 @@ def reference(
 def train_ensemble(
     ds: Dataset, k: int, config: TrainConfig | None = None, *, progress: bool = False
 ) -> list[TrainResult]:
-    """K learned members, member i seeded config.seed + i (member 0 is the plain model)."""
+    """K learned members, member i seeded config.seed + i; member 0 is the plain model of
+    ``config``, and the others train on its first layer, frozen.
+
+    The first layer (600 -> 256) is 70 % of a member's arithmetic: shared, the graph runs it
+    once and K members cost about 1 + 0.3 (K - 1) single models instead of K. The members
+    still differ in everything after it (initialisation and batch order of 66 k weights each),
+    which is where the embedding and the command are formed."""
     cfg = config or TrainConfig()
     if not 1 <= k <= MAX_MEMBERS:
         raise ValueError(f"--ensemble: 1..{MAX_MEMBERS} members, got {k}")
-    return [
-        train("learned", ds, dataclasses.replace(cfg, seed=cfg.seed + i), progress=progress)
-        for i in range(k)
+    first = train("learned", ds, cfg, progress=progress)
+    shared = {
+        name: value.detach().clone()
+        for name, value in first.model.state_dict().items()
+        if name.startswith("encoder.0.")
+    }
+    rest = [
+        train(
+            "learned",
+            ds,
+            dataclasses.replace(cfg, seed=cfg.seed + i),
+            progress=progress,
+            frozen=shared,
+        )
+        for i in range(1, k)
     ]
+    return [first, *rest]
 
 
 @dataclass(frozen=True, slots=True)

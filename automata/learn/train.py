@@ -125,8 +125,12 @@ def train(
     *,
     progress: bool = False,
     early_stopping: bool = True,
+    frozen: Mapping[str, Tensor] | None = None,
 ) -> TrainResult:
-    """Train one model on the dataset's training split, early-stopped on its validation split."""
+    """Train one model on the dataset's training split, early-stopped on its validation split.
+
+    ``frozen``: parameters (state-dict names) set to these values and not trained (an
+    ensemble's members share their first layer this way); None: every parameter trains."""
     cfg = config or TrainConfig()
     tr, va = ds.train_index, ds.val_index
     if len(tr) == 0 or len(va) == 0:
@@ -134,14 +138,19 @@ def train(
     norm = Normalisation.fit(ds.imu[tr], ds.desired[tr], ds.command[tr])
     with torch_settings(cfg.threads, cfg.seed):
         model = make_model(kind, norm, ds.config.imu_window)
+        if frozen is not None:
+            params = dict(model.named_parameters())
+            with torch.no_grad():
+                for name, value in frozen.items():
+                    params[name].copy_(value)
+                    params[name].requires_grad_(False)
         x_tr, d_tr, c_tr = _standardised(ds, tr, norm)
         x_va, d_va, c_va = _standardised(ds, va, norm)
         h = torch.tensor([cfg.h_speed, cfg.h_curvature], dtype=torch.float32)
         weight = h * torch.from_numpy(norm.correction_std).square()  # standardised -> SI
         net = cast(Callable[[Tensor | None, Tensor], Tensor], model.normalised)
-        opt = torch.optim.Adam(
-            model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True
-        )
+        trained = [p for p in model.parameters() if p.requires_grad]
+        opt = torch.optim.Adam(trained, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
         gen = torch.Generator().manual_seed(cfg.seed)
         result = TrainResult(kind, model, norm, cfg)
         best_state: Mapping[str, Tensor] = copy.deepcopy(model.state_dict())
