@@ -139,8 +139,12 @@ def torch_module(w: IkdWeights) -> Callable[[torch.Tensor, torch.Tensor], torch.
     return run
 
 
-def ensemble_model(tmp: Path, k: int, rng: np.random.Generator) -> Path:
-    """K paper-sized learned members (random weights, seeds 0..K-1) as one stacked graph."""
+SHARED = {"none": (), "first": (0,), "trunk": (0, 2)}
+
+
+def ensemble_model(tmp: Path, k: int, rng: np.random.Generator, share: str) -> Path:
+    """K paper-sized learned members (random weights, seeds 0..K-1, sharing member 0's first
+    layer as ``train_ensemble`` trains them) as one stacked graph."""
     from automata.learn.ensemble import (
         Calibration,
         ImuFeatureRange,
@@ -155,7 +159,10 @@ def ensemble_model(tmp: Path, k: int, rng: np.random.Generator) -> Path:
     members = []
     for seed in range(k):
         torch.manual_seed(seed)
-        members.append(LearnedIKD(norm).eval())
+        member = LearnedIKD(norm).eval()
+        for i in SHARED[share] if members else ():  # as train_ensemble trains them
+            member.encoder[i].load_state_dict(members[0].encoder[i].state_dict())
+        members.append(member)
     features = ImuFeatureRange.fit(imu, norm.imu_mean)
     cal = Calibration((0.1, 0.1), features.score_ref, {})
     path = tmp / "ensemble.onnx"
@@ -177,6 +184,12 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer calls (a smoke run)")
     parser.add_argument("--ensemble", type=int, default=4, metavar="K", help="members")
+    parser.add_argument(
+        "--share",
+        choices=("first", "trunk", "none"),
+        default="first",
+        help="the layers the members share (automata train --ensemble-share)",
+    )
     args = parser.parse_args()
     scale = 0.1 if args.quick else 1.0
     n_fast, n_slow = int(20000 * scale), int(3000 * scale)
@@ -239,7 +252,9 @@ def main() -> None:
             decision = baseline.decide(pose_msgs[k], tracker.carrot(), speed=2.0, scan=scans[k])
             return policy.command(decision.command, window, t_ns)
 
-        ensemble = OnnxIkdModel(ensemble_model(Path(tmp), args.ensemble, rng), "learned")
+        ensemble = OnnxIkdModel(
+            ensemble_model(Path(tmp), args.ensemble, rng, args.share), "learned"
+        )
         ens_policy = IkdPolicy("learned", ensemble, car=car)
         k = args.ensemble
 
@@ -276,7 +291,8 @@ def main() -> None:
     ratio_p99 = figures["ensemble_p99_us"] / figures["onnx_p99_us"]
     if args.json:
         out = {k: round(figures[k], 2) for k in KEYS}
-        out |= {"ensemble_members": k, "ensemble_ratio_p50": round(ratio_p50, 2)}
+        out |= {"ensemble_members": k, "ensemble_shared": args.share}
+        out["ensemble_ratio_p50"] = round(ratio_p50, 2)
         out["ensemble_ratio_p99"] = round(ratio_p99, 2)
         print(json.dumps(out))
         return
@@ -289,7 +305,7 @@ def main() -> None:
         "torch": "",
         "numpy": "",
         "step": "p99 <= 1000",
-        "ensemble": f"{k} members, one stacked graph: <= 2x onnx",
+        "ensemble": f"{k} members ({args.share} shared), one graph: <= 2x onnx",
         "k_singles": f"{k} calls of the single model (K separate models)",
         "ensemble_step": "step with the ensemble and the blend",
     }
@@ -297,7 +313,10 @@ def main() -> None:
         p50, p99 = figures[f"{name}_p50_us"], figures[f"{name}_p99_us"]
         print(f"{name:12}{p50:10.1f}{p99:10.1f}   {target}")
     print(f"onnx / torch p50: {figures['onnx_p50_us'] / figures['torch_p50_us']:.2f}")
-    print(f"ensemble of {k} / single onnx: p50 {ratio_p50:.2f}x, p99 {ratio_p99:.2f}x (goal <= 2)")
+    print(
+        f"ensemble of {k} ({args.share} shared) / single onnx: p50 {ratio_p50:.2f}x, "
+        f"p99 {ratio_p99:.2f}x (goal <= 2)"
+    )
     print(
         "max |difference| vs numpy: onnx "
         f"{np.abs(onnx_out - numpy_out).max():.1e}, torch {np.abs(torch_out - numpy_out).max():.1e}"

@@ -81,6 +81,14 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
             "(default: one plain model)",
         )
         parser.add_argument(
+            "--ensemble-share",
+            choices=("first", "trunk", "none"),
+            default="first",
+            help="layers the members share, trained once (member 0's): first (the 600 -> 256 "
+            "layer; about 1 + 0.3 (K-1) times one model's inference), trunk (the first two; "
+            "about one model's, but a smaller spread), none (K times)",
+        )
+        parser.add_argument(
             "--h-speed", type=float, default=d.h_speed, help="loss weight of the speed error"
         )
         parser.add_argument(
@@ -296,7 +304,9 @@ def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
     if args.kind != "learned":
         raise LearnError("--ensemble: only the learned model (--kind learned) has members")
     out: Path = args.out
-    members = train_ensemble(ds, args.ensemble, cfg, progress=not args.no_progress)
+    members = train_ensemble(
+        ds, args.ensemble, cfg, progress=not args.no_progress, share=args.ensemble_share
+    )
     results = {"learned": members[0], "ablation": train("ablation", ds, cfg)}
     table = validation_table(ds, results)
     tr, va = ds.train_index, ds.val_index
@@ -332,6 +342,7 @@ def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
     training = checkpoint.training_record(members[0])
     training["ensemble"] = {
         "members": args.ensemble,
+        "shared": args.ensemble_share,
         "seeds": [m.config.seed for m in members],
         "best_epochs": [m.best_epoch for m in members],
         "seconds": sum(m.seconds for m in members),

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -112,8 +112,9 @@ class StackedEnsemble(nn.Module):
 
     Every layer of the K members is one MatMul + Add (+ Relu), which onnxruntime fuses into
     one Gemm: the first layer [600, H] once when the members share it (``train_ensemble``
-    trains them so) or concatenated [600, K*H]; the second concatenated [H, K*H] (block
-    diagonal [K*H, K*H] without a shared first layer); the small later layers block diagonal,
+    trains them so) or concatenated [600, K*H]; the second once too when shared ("trunk"),
+    else concatenated [H, K*H] (block diagonal [K*H, K*H] without a shared first layer); the
+    small later layers concatenated after a shared input, else block diagonal,
     whose zero blocks cost less than the ops a batched form adds. The desired standardisation
     and the output scaling are folded into the head's first and last layers.
     """
@@ -143,11 +144,15 @@ class StackedEnsemble(nn.Module):
             assert isinstance(layer, nn.Linear)
             return layer.weight.double().T, layer.bias.double()  # [in, out], [out]
 
-        w0, b0 = lin(ref, "encoder", 0)
-        self.shared_first = all(
-            torch.equal(w, w0) and torch.equal(b, b0)
-            for w, b in (lin(m, "encoder", 0) for m in members[1:])
-        )
+        def shared(i: int) -> bool:
+            w0, b0 = lin(ref, "encoder", i)
+            return all(
+                torch.equal(w, w0) and torch.equal(b, b0)
+                for w, b in (lin(m, "encoder", i) for m in members[1:])
+            )
+
+        self.shared_first = shared(0)
+        self.shared_trunk = self.shared_first and shared(2)  # the first two layers
 
         def param(t: Tensor) -> nn.Parameter:
             return nn.Parameter(t.float().contiguous(), requires_grad=False)
@@ -162,12 +167,13 @@ class StackedEnsemble(nn.Module):
                 w1.append(w / std[:, None])
                 b1.append(b - ((mean / std)[:, None] * w).sum(dim=0))
             self.w1, self.b1 = param(torch.cat(w1, dim=1)), param(torch.cat(b1))
-            l2 = [lin(m, "encoder", 2) for m in members]
+            l2 = [lin(m, "encoder", 2) for m in members[: 1 if self.shared_trunk else None]]
             w2 = [w for w, _ in l2]
             self.w2 = param(torch.cat(w2, dim=1) if self.shared_first else _block_diagonal(w2))
             self.b2 = param(torch.cat([b for _, b in l2]))
             l3 = [lin(m, "encoder", 4) for m in members]
-            self.w3 = param(_block_diagonal([w for w, _ in l3]))
+            w3 = [w for w, _ in l3]
+            self.w3 = param(torch.cat(w3, dim=1) if self.shared_trunk else _block_diagonal(w3))
             self.b3 = param(torch.cat([b for _, b in l3]))
             # Head layer 1 on [embeddings (K*2), raw desired (2)]: (d - dm) / ds folded in.
             h1 = [lin(m, "head", 0) for m in members]
@@ -239,24 +245,41 @@ def reference(
     return preds.mean(axis=0), preds.std(axis=0), features.score(imu)
 
 
+ShareMode = Literal["none", "first", "trunk"]
+# Layers (state-dict prefixes) the members take from member 0, frozen, per share mode.
+_SHARED: Final[dict[str, tuple[str, ...]]] = {
+    "none": (),
+    "first": ("encoder.0.",),
+    "trunk": ("encoder.0.", "encoder.2."),
+}
+
+
 def train_ensemble(
-    ds: Dataset, k: int, config: TrainConfig | None = None, *, progress: bool = False
+    ds: Dataset,
+    k: int,
+    config: TrainConfig | None = None,
+    *,
+    progress: bool = False,
+    share: ShareMode = "first",
 ) -> list[TrainResult]:
     """K learned members, member i seeded config.seed + i; member 0 is the plain model of
-    ``config``, and the others train on its first layer, frozen.
+    ``config``, and the others train on its ``share``d layers, frozen.
 
-    The first layer (600 -> 256) is 70 % of a member's arithmetic: shared, the graph runs it
-    once and K members cost about 1 + 0.3 (K - 1) single models instead of K. The members
-    still differ in everything after it (initialisation and batch order of 66 k weights each),
-    which is where the embedding and the command are formed."""
+    The first layer (600 -> 256) is 70 % of a member's arithmetic and the second (256 -> 256)
+    30 %. "first": the graph runs the first once and K members cost about 1 + 0.3 (K - 1)
+    single models; they differ in everything after it (66 k weights each). "trunk": both are
+    shared and K members cost about one model; they differ only in the embedding's last
+    layer and the head (1.8 k weights each), so their spread is smaller and blinder to the
+    IMU. "none": K independent members, K times the arithmetic."""
     cfg = config or TrainConfig()
     if not 1 <= k <= MAX_MEMBERS:
         raise ValueError(f"--ensemble: 1..{MAX_MEMBERS} members, got {k}")
     first = train("learned", ds, cfg, progress=progress)
+    prefixes = _SHARED[share]
     shared = {
         name: value.detach().clone()
         for name, value in first.model.state_dict().items()
-        if name.startswith("encoder.0.")
+        if name.startswith(prefixes)
     }
     rest = [
         train(
@@ -264,7 +287,7 @@ def train_ensemble(
             ds,
             dataclasses.replace(cfg, seed=cfg.seed + i),
             progress=progress,
-            frozen=shared,
+            frozen=shared or None,
         )
         for i in range(1, k)
     ]
