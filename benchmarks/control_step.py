@@ -183,11 +183,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer calls (a smoke run)")
-    parser.add_argument("--ensemble", type=int, default=4, metavar="K", help="members")
+    parser.add_argument("--ensemble", type=int, default=5, metavar="K", help="members")
     parser.add_argument(
         "--share",
-        choices=("first", "trunk", "none"),
-        default="first",
+        choices=("trunk", "first", "none"),
+        default="trunk",
         help="the layers the members share (automata train --ensemble-share)",
     )
     args = parser.parse_args()

@@ -82,11 +82,11 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
         )
         parser.add_argument(
             "--ensemble-share",
-            choices=("first", "trunk", "none"),
-            default="first",
-            help="layers the members share, trained once (member 0's): first (the 600 -> 256 "
-            "layer; about 1 + 0.3 (K-1) times one model's inference), trunk (the first two; "
-            "about one model's, but a smaller spread), none (K times)",
+            choices=("trunk", "first", "none"),
+            default="trunk",
+            help="layers the members share, trained once (member 0's): trunk (the first two, "
+            "default: K = 5 costs about 1.5 single models' inference), first (the 600 -> 256 "
+            "layer: 1 + 0.3 (K-1) times one model, a wider spread), none (K times)",
         )
         parser.add_argument(
             "--h-speed", type=float, default=d.h_speed, help="loss weight of the speed error"

@@ -260,7 +260,7 @@ def train_ensemble(
     config: TrainConfig | None = None,
     *,
     progress: bool = False,
-    share: ShareMode = "first",
+    share: ShareMode = "trunk",
 ) -> list[TrainResult]:
     """K learned members, member i seeded config.seed + i; member 0 is the plain model of
     ``config``, and the others train on its ``share``d layers, frozen.

@@ -87,3 +87,23 @@ def test_blend_is_exact_at_both_ends() -> None:
 def test_settings_refuse_an_empty_ramp() -> None:
     with pytest.raises(ValueError, match="low < high"):
         BlendSettings(low=2.0, high=2.0)
+
+
+def test_config_refuses_thresholds_out_of_order() -> None:
+    from automata import config
+
+    with pytest.raises(config.ConfigError) as e:
+        config.load(
+            config.shipped("ut_automata"),
+            overrides={"controller.uncertainty_low": "3.0", "controller.uncertainty_high": "2.0"},
+        )
+    assert "controller.uncertainty_low" in e.value.keys
+
+
+def test_config_keys_reach_the_blend() -> None:
+    from automata import config
+    from automata.control.ikd import blend_settings
+
+    cfg = config.load(config.shipped("ut_automata"), overrides={"controller.imu_z_max": "4.0"})
+    s = blend_settings(cfg.controller)
+    assert (s.low, s.high, s.blend_time_s, s.imu_z_max) == (1.5, 3.0, 0.2, 4.0)

@@ -52,7 +52,7 @@ class Built:
 @pytest.fixture(scope="module")
 def built(synthetic_dataset: Dataset, tmp_path_factory: pytest.TempPathFactory) -> Built:
     ds = synthetic_dataset
-    results = train_ensemble(ds, K, TrainConfig(max_epochs=2, seed=5))
+    results = train_ensemble(ds, K, TrainConfig(max_epochs=2, seed=5), share="first")
     members = [r.model for r in results]
     assert all(isinstance(m, LearnedIKD) for m in members)
     learned = [m for m in members if isinstance(m, LearnedIKD)]
@@ -339,6 +339,41 @@ def test_members_of_different_splits_cannot_be_stacked(built: Built) -> None:
             imu=ds.imu[:2],
             desired=ds.desired[:2],
         )
+
+
+@pytest.mark.parametrize("shared", [(), (0,), (0, 2)], ids=["none", "first", "trunk"])
+def test_every_sharing_exports_with_parity(
+    built: Built, tmp_path: Path, shared: tuple[int, ...]
+) -> None:
+    ref = built.members[0]
+    members = []
+    for seed in range(4):
+        torch.manual_seed(seed)
+        m = LearnedIKD(Normalisation.from_dict(_norm(ref))).eval()
+        for i in shared if members else ():
+            m.encoder[i].load_state_dict(members[0].encoder[i].state_dict())
+        members.append(m)
+    ds, va = built.ds, built.ds.val_index[:30]
+    # export_ensemble raises ParityError unless onnxruntime matches the members one by one
+    rep = export_ensemble(
+        members,
+        built.features,
+        built.calibration,
+        tmp_path / "e.onnx",
+        data_hash="x",
+        imu=ds.imu[va],
+        desired=ds.desired[va],
+    )
+    assert rep.parity_max_abs <= 1e-5
+    big = [list(i.dims) for i in onnx.load(rep.path).graph.initializer if len(i.dims) == 2]
+    assert ([600, 256] in big) == (0 in shared)
+
+
+def _norm(m: LearnedIKD) -> dict[str, list[float]]:
+    names = ("imu_mean", "imu_std", "desired_mean", "desired_std")
+    out = {k: getattr(m, k).tolist() for k in names}
+    out |= {k: getattr(m, k).tolist() for k in ("correction_mean", "correction_std")}
+    return out
 
 
 def test_reference_std_is_zero_for_one_member(built: Built) -> None:
