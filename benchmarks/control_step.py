@@ -270,7 +270,8 @@ def main() -> None:
                 tracker.reset()
             tracker.update(p.x, p.y)
             decision = baseline.decide(pose_msgs[k], tracker.carrot(), speed=2.0, scan=scans[k])
-            return ens_policy.command(decision.command, window, t_ns + i * 25_000_000)
+            # at the window's time, as full_step: a later one would find the window stale
+            return ens_policy.command(decision.command, window, t_ns)
 
         figures: dict[str, float] = {}
         for name, fn, n in (
@@ -286,6 +287,7 @@ def main() -> None:
         ):
             figures[f"{name}_p50_us"], figures[f"{name}_p99_us"] = measure(fn, n)
         assert policy.command(Command(2.0, 0.5), window, t_ns).source == "model"
+        assert ens_policy.command(Command(2.0, 0.5), window, t_ns).uncertainty is not None
 
     ratio_p50 = figures["ensemble_p50_us"] / figures["onnx_p50_us"]
     ratio_p99 = figures["ensemble_p99_us"] / figures["onnx_p99_us"]
