@@ -381,7 +381,9 @@ def _check_usable(files: Sequence[Path], counts: Mapping[str, int], cfg: Config)
             cfg.lidar.required,
             "no scans while lidar.required is true: every step would stop for lidar_stale (the "
             "bench's fast-mode collections record none); --set lidar.required=false replays "
-            "without the LiDAR (no obstacles in the plan)",
+            "without the LiDAR (no obstacles in the plan), with --set collect.drive=joystick "
+            "for a recording of an automatic drive, whose checks need the LiDAR (replay does "
+            "not collect)",
         ),
     ]
     for topic, needed, why in rules:

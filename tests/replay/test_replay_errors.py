@@ -79,9 +79,9 @@ def test_a_collect_recording_with_poses_replays_without_the_lidar(
     status, err = _replay(capsys, *files, "--model", LEARNED)
     assert status == EXIT_UNUSABLE
     assert "--set lidar.required=false" in err
-    status = main(
-        ["replay", *map(str, files), "--model", str(LEARNED), "--set", "lidar.required=false"]
-    )
+    assert "--set collect.drive=joystick" in err  # the field collection drove 'random'
+    unwatched = ["--set", "lidar.required=false", "--set", "collect.drive=joystick"]
+    status = main(["replay", *map(str, files), "--model", str(LEARNED), *unwatched])
     assert status == 0
     assert "recorded in collect mode" in capsys.readouterr().out
 
