@@ -171,7 +171,13 @@ def _configure_models(p: argparse.ArgumentParser) -> None:
 
 
 def _run_models(args: argparse.Namespace) -> int:
-    from automata.bench.experiment import ExperimentConfig, collect, train_models
+    from automata.bench.experiment import (
+        HALL,
+        ExperimentConfig,
+        collect,
+        collect_hall,
+        train_models,
+    )
 
     try:
         cfg = ExperimentConfig(
@@ -179,33 +185,47 @@ def _run_models(args: argparse.Namespace) -> int:
         )
     except ValueError as e:
         return _fail("models", str(e), 2)
+    progress = not args.no_progress
     with tempfile.TemporaryDirectory(prefix="automata-collect-") as tmp:
         data = args.keep_data or Path(tmp)
-        rec = collect(cfg, data, progress=not args.no_progress)
+        rec = collect(cfg, data, progress=progress)
         report = train_models(
             [f for r in rec for f in r.files],
             args.out,
             seed=cfg.seed,
             epochs=cfg.epochs,
             patience=cfg.patience,
-            progress=not args.no_progress,
+            progress=progress,
+            ensemble=cfg.ensemble,
         )
-    print(f"{report.samples} samples, data {report.data_hash}")
-    for kind, rmse in report.validation_rmse.items():
-        print(f"  {kind:<17} validation RMSE {json.dumps(rmse)}")
-    print(f"wrote {report.models.learned} and {report.models.ablation} (+ .card.md/.card.json)")
+        # The hall's own model, as the experiment trains it (its drive: route collection).
+        hall_rec = collect_hall(cfg, data / HALL, progress=progress)
+        hall = train_models(
+            [f for r in hall_rec for f in r.files],
+            args.out,
+            seed=cfg.seed,
+            epochs=cfg.epochs,
+            patience=cfg.patience,
+            progress=progress,
+            kinds=("learned",),
+            track=HALL,
+        )
+    for name, r in (("backyard", report), (HALL, hall)):
+        print(f"{name}: {r.samples} samples, data {r.data_hash}")
+        for kind, rmse in r.validation_rmse.items():
+            print(f"  {kind:<17} validation RMSE {json.dumps(rmse)}")
+    built = [report.models.learned, report.models.ablation, hall.models.learned]
+    if cfg.ensemble:
+        built.insert(2, report.models.ensemble)
+    print("wrote " + ", ".join(str(p) for p in built) + " (each + .card.md/.card.json)")
     if args.compare is None:
         return 0
-    from automata.bench.experiment import Models
-
     same = True
-    for kind in ("learned", "ablation"):
-        ours, theirs = report.models.for_mode(kind), Models.in_dir(args.compare).for_mode(kind)
-        if ours is None or theirs is None:
-            continue
+    for ours in built:
+        theirs = args.compare / ours.name
         differences = _model_differences(ours, theirs)
         same = same and not differences
-        print(f"  {kind}: " + ("identical to " + str(theirs) if not differences else ""))
+        print(f"  {ours.name}: " + ("identical to " + str(theirs) if not differences else ""))
         for d in differences:
             print(f"    {d}")
     return 0 if same else 1
@@ -551,7 +571,8 @@ VERBS: dict[str, Verb] = {
         _run_experiment,
     ),
     "models": Verb(
-        "collect 30 simulated minutes and train the backyard models (seeded)",
+        "collect and train the shipped models (seeded): the backyard's learned, ablation and "
+        "ensemble models and the hall's own",
         _configure_models,
         _run_models,
     ),

@@ -78,6 +78,11 @@ HALL: Final = "hall"
 # 0.2 m/s apart, five speeds like the paper's unseen test.
 HALL_SPEEDS: Final = (1.6, 1.8, 2.0, 2.2, 2.4)
 _TRACK_IDS: Final = {"backyard": 1, "indoor": 2, "hall": 3}
+FALLBACK: Final = "learned_fallback"
+ENSEMBLE_SHARE: Final = "trunk"  # the members' shared layers: the step's cost ~1.5x one model
+"""The controller of the backyard's ensemble (``<track>_learned_ensemble.onnx``): the learned
+mode, whose policy blends towards the baseline as the members disagree or the IMU leaves the
+training range (``automata.control.uncertainty_blend``). Driven on the hall."""
 _COLLECT_SEED_TAG: Final = 99  # keeps the collection's seeds apart from the laps'
 _PROGRESS_EVERY_S: Final = 10.0  # simulated seconds between a collection's progress reports
 _POLL_S: Final = 0.2  # how often the parent looks at the workers' progress queue
@@ -121,6 +126,10 @@ class ExperimentConfig:
     hall_own_modes: tuple[Mode, ...] = ("learned",)  # with the hall's own model: hall_<mode>
     hall_collect_minutes: float = 10.0  # drive: route on the hall, for its own model
     hall_collect_sessions: int = 2
+    # Members of the backyard's ensemble (0: none, no FALLBACK controller). Member 0 is the
+    # plain learned model itself; the others train their heads on its frozen trunk
+    # (automata.learn.ensemble), so K = 5 costs the training about 2x and a step about 1.5x.
+    ensemble: int = 5
 
     def __post_init__(self) -> None:
         if self.laps < 1 or self.collect_sessions < 1 or self.workers < 1 or self.epochs < 1:
@@ -131,6 +140,8 @@ class ExperimentConfig:
             raise ValueError("collect_drive 'route' needs a collect_track (the route to follow)")
         if self.hall_collect_sessions < 1 or not self.hall_collect_minutes > 0.0:
             raise ValueError("hall_collect_sessions: must be >= 1, hall_collect_minutes: > 0")
+        if self.ensemble < 0:
+            raise ValueError(f"ensemble: must be >= 0 members, got {self.ensemble}")
         if "baseline" in self.hall_own_modes:
             raise ValueError("hall_own_modes: the baseline uses no model (put it in hall_modes)")
 
@@ -149,6 +160,7 @@ class ExperimentConfig:
             hall_speeds=(2.2,),
             hall_collect_minutes=1.0,
             hall_collect_sessions=1,
+            ensemble=2,
             workers=workers,
         )
 
@@ -159,11 +171,17 @@ class Models:
 
     learned: Path
     ablation: Path
+    ensemble: Path  # the learned model's ensemble (FALLBACK), when it was trained
 
     @staticmethod
     def in_dir(directory: Path, track: str = "backyard") -> Models:
-        """``<track>_learned.onnx`` and ``<track>_ablation.onnx`` in ``directory``."""
-        return Models(directory / f"{track}_learned.onnx", directory / f"{track}_ablation.onnx")
+        """``<track>_learned.onnx``, ``<track>_ablation.onnx`` and
+        ``<track>_learned_ensemble.onnx`` in ``directory``."""
+        return Models(
+            directory / f"{track}_learned.onnx",
+            directory / f"{track}_ablation.onnx",
+            directory / f"{track}_learned_ensemble.onnx",
+        )
 
     def for_mode(self, mode: str) -> Path | None:
         """The model a mode drives: none for the baseline, the ablation's for the ablation,
@@ -223,9 +241,14 @@ def own_label(track: str, mode: str) -> str:
     return f"{track}_{mode}"
 
 
-def hall_controllers(cfg: ExperimentConfig) -> tuple[str, ...]:
-    """The hall table's controllers: ``hall_modes``, then ``hall_<mode>`` per own mode."""
-    return (*cfg.hall_modes, *(own_label(HALL, m) for m in cfg.hall_own_modes))
+def hall_controllers(cfg: ExperimentConfig, fallback: bool = False) -> tuple[str, ...]:
+    """The hall table's controllers: ``hall_modes``, FALLBACK (with ``fallback``), then
+    ``hall_<mode>`` per own mode."""
+    return (
+        *cfg.hall_modes,
+        *((FALLBACK,) if fallback else ()),
+        *(own_label(HALL, m) for m in cfg.hall_own_modes),
+    )
 
 
 # A controller of a track's table: its mode, the model it drives, its label (None: the mode).
@@ -250,6 +273,8 @@ def lap_specs(
     ]
     if cfg.hall:
         drivers = with_models(cfg.hall_modes)
+        if cfg.ensemble and models.ensemble.is_file():
+            drivers.append(("learned", models.ensemble, FALLBACK))
         if hall_models is not None:
             drivers += [
                 (m, hall_models.for_mode(m), own_label(HALL, m)) for m in cfg.hall_own_modes
@@ -436,18 +461,28 @@ def train_models(
     progress: bool = False,
     kinds: Sequence[ModelKind] = ("learned", "ablation"),
     track: str = "backyard",
+    ensemble: int = 0,
 ) -> TrainingReport:
     """Step 2: the models (both kinds unless told) from the recordings, exported and verified,
-    with their cards, as ``<track>_<kind>.onnx`` in ``out_dir``."""
+    with their cards, as ``<track>_<kind>.onnx`` in ``out_dir``; with ``ensemble`` members,
+    also the learned model's ensemble (``Models.ensemble``), whose member 0 is the learned
+    model itself."""
     # The training box's modules import torch: only here, not when the bench drives a lap.
     from automata.learn import checkpoint
     from automata.learn.dataset import build_dataset
-    from automata.learn.release import release
+    from automata.learn.ensemble import train_ensemble
+    from automata.learn.release import release, release_members
     from automata.learn.train import TrainConfig, TrainResult, train, validation_table
 
     ds = build_dataset(files)
     tc = TrainConfig(max_epochs=epochs, patience=patience, seed=seed)
-    results: dict[str, TrainResult] = {k: train(k, ds, tc, progress=progress) for k in kinds}
+    members: list[TrainResult] = []
+    if ensemble and "learned" in kinds:
+        members = train_ensemble(ds, ensemble, tc, progress=progress, share=ENSEMBLE_SHARE)
+    results: dict[str, TrainResult] = {
+        k: members[0] if members and k == "learned" else train(k, ds, tc, progress=progress)
+        for k in kinds
+    }
     table = {k: dataclasses.asdict(v) for k, v in validation_table(ds, results).items()}
     models = Models.in_dir(out_dir, track)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -465,6 +500,15 @@ def train_models(
             validation_rmse=table,
             val_imu=ds.imu[va],
             val_desired=ds.desired[va],
+            dynamic_batch=False,
+        )
+    if members:
+        release_members(
+            members,
+            ds,
+            models.ensemble,
+            share=ENSEMBLE_SHARE,
+            validation_rmse=table,
             dynamic_batch=False,
         )
     return TrainingReport(
@@ -529,6 +573,7 @@ def run_experiment(
             epochs=cfg.epochs,
             patience=cfg.patience,
             progress=progress,
+            ensemble=cfg.ensemble,
         )
         phases["train"] = time.perf_counter() - t0
         models = training.models
@@ -536,6 +581,8 @@ def run_experiment(
     for path in (models.learned, models.ablation):
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no such model (train it, or pass --models DIR)")
+    if cfg.hall and cfg.ensemble and not models.ensemble.is_file():
+        say(f"{models.ensemble}: no ensemble there, so no {FALLBACK} on the {HALL}")
 
     hall_models: Models | None = None
     hall_training = None
@@ -561,7 +608,9 @@ def run_experiment(
         "indoor": _summary(laps, "indoor", cfg.indoor_speeds, cfg.indoor_modes, cfg),
     }
     if cfg.hall:
-        summaries[HALL] = _summary(laps, HALL, cfg.hall_speeds, hall_controllers(cfg), cfg)
+        fallback = any(r.mode == FALLBACK for r in laps)
+        controllers = hall_controllers(cfg, fallback)
+        summaries[HALL] = _summary(laps, HALL, cfg.hall_speeds, controllers, cfg)
     result = ExperimentResult(
         cfg,
         out,
@@ -689,6 +738,7 @@ def to_json_all(result: ExperimentResult) -> dict[str, Any]:
             "models": {
                 "learned": result.models.learned,
                 "ablation": result.models.ablation,
+                "ensemble": result.models.ensemble if result.models.ensemble.is_file() else None,
                 "trained": training is not None,
                 "data_hash": None if training is None else training.data_hash,
                 "samples": None if training is None else training.samples,

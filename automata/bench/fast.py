@@ -126,6 +126,9 @@ class LapResult:
     model_share: float  # control steps whose command came from the model (0 for baseline)
     # (n, 2) x, y of the base at 10 Hz; a row of NaN where the car was put back after a failure
     trace: npt.NDArray[np.float32] = field(repr=False)
+    # An ensemble's mean baseline weight over its model steps (uncertainty_blend); NaN for a
+    # plain model or the baseline.
+    blend_mean: float = math.nan
 
     @property
     def failed_turns(self) -> frozenset[str]:
@@ -305,7 +308,8 @@ def run_lap(
             if steps % TRACE_EVERY == 0:
                 trace.append((sim.state.x, sim.state.y))
             steps += 1
-    model_steps = controller.policy.counters().model - before
+    counters = controller.policy.counters()
+    model_steps = counters.model - before
     return LapResult(
         track=spec.track,
         mode=spec.mode if spec.label is None else spec.label,
@@ -318,6 +322,7 @@ def run_lap(
         cross_track_mean=float(np.mean(offsets)) if offsets else math.nan,
         cross_track_max=float(np.max(offsets)) if offsets else math.nan,
         model_share=model_steps / steps if steps else 0.0,
+        blend_mean=counters.blend_mean if counters.blending else math.nan,
         trace=np.asarray(trace, dtype=np.float32).reshape(-1, 2),
     )
 

@@ -27,6 +27,7 @@ COLOURS: Final = {
     "ablation": "tab:orange",
     "learned": "tab:blue",
     "hall_learned": "tab:green",  # the hall's own model (experiment.own_label)
+    "learned_fallback": "tab:purple",  # the ensemble with its blend (experiment.FALLBACK)
 }
 DPI: Final = 80  # small files: the README commits one
 _CIRCLE_AREA = 40.0  # points^2 per failed lap at a turn (10 failed laps: 0.4 m across)

@@ -99,6 +99,7 @@ class ControllerSummary:
     incomplete_laps: int  # laps that ran out of time before covering the track
     cross_track_mean: float  # m, mean over laps of each lap's mean |offset| from the path
     model_share: float  # control steps on the model's command, mean over laps
+    blend_mean: float  # an ensemble's mean baseline weight, mean over laps (NaN: no blend)
     paper_success_rate: float | None  # from the paper's table at these speeds (see summarise)
 
     @property
@@ -224,9 +225,15 @@ def summarise(
             incomplete_laps=sum(not r.completed for r in laps),
             cross_track_mean=sum(xte) / len(xte) if xte else math.nan,
             model_share=sum(r.model_share for r in laps) / len(laps) if laps else math.nan,
+            blend_mean=_mean_finite(r.blend_mean for r in laps),
             paper_success_rate=shell.paper_success_rate(mode),
         )
     return dataclasses.replace(shell, controllers=out)
+
+
+def _mean_finite(values: Iterable[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return sum(finite) / len(finite) if finite else math.nan
 
 
 def paper_layout(summaries: Iterable[TrackSummary]) -> dict[str, Any]:
@@ -262,6 +269,7 @@ def to_json(s: TrackSummary) -> dict[str, Any]:
                 "failures": c.failures,
                 "incomplete_laps": c.incomplete_laps,
                 "model_share": c.model_share,
+                "blend_mean": c.blend_mean,
                 "failure_rate_per_speed": c.failure_rate_per_speed(),
                 "failure_rate_per_turn": c.failure_rate_per_turn(),
                 "paper_failed_turns": s.paper_table(mode),

@@ -295,10 +295,10 @@ def _train(args: argparse.Namespace) -> int:
 def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
     from automata.config import ControllerConfig
     from automata.learn import checkpoint
-    from automata.learn.ensemble import ImuFeatureRange, calibrate, reference, train_ensemble
+    from automata.learn.ensemble import ImuFeatureRange, reference, train_ensemble
     from automata.learn.metrics import format_table, rmse
     from automata.learn.nets import LearnedIKD
-    from automata.learn.release import release_ensemble
+    from automata.learn.release import release_members
     from automata.learn.train import ideal_loss, plot_losses, train, validation_table
 
     if args.kind != "learned":
@@ -309,27 +309,12 @@ def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
     )
     results = {"learned": members[0], "ablation": train("ablation", ds, cfg)}
     table = validation_table(ds, results)
-    tr, va = ds.train_index, ds.val_index
-    features = ImuFeatureRange.fit(ds.imu[tr], members[0].norm.imu_mean)
+    va = ds.val_index
+    features = ImuFeatureRange.fit(ds.imu[ds.train_index], members[0].norm.imu_mean)
     models = [m.model for m in members if isinstance(m.model, LearnedIKD)]
     mean, _, _ = reference(models, features, ds.imu[va], ds.desired[va])
     table = {f"ensemble of {args.ensemble}": rmse(mean.astype("float32"), ds.command[va]), **table}
     print(format_table(table))
-    defaults = ControllerConfig()
-    cal = calibrate(
-        models,
-        features,
-        ds.imu[va],
-        ds.desired[va],
-        ds.command[va],
-        low=defaults.uncertainty_low,
-        high=defaults.uncertainty_high,
-    )
-    over = cal.table["over"]["u"]
-    print(
-        f"uncertainty on validation: {over['low'] * 100:.1f} % over {defaults.uncertainty_low:g}, "
-        f"{over['high'] * 100:.1f} % over {defaults.uncertainty_high:g}"
-    )
     out.parent.mkdir(parents=True, exist_ok=True)
     # The checkpoint holds member 0 (the plain model of --seed); the ensemble is its file.
     ckpt = out.with_suffix(".pt")
@@ -339,25 +324,19 @@ def _train_ensemble(args: argparse.Namespace, ds: Dataset, cfg: Any) -> int:
         out.with_name(out.stem + ".loss.png"),
         baseline=ideal_loss(ds, cfg),
     )
-    training = checkpoint.training_record(members[0])
-    training["ensemble"] = {
-        "members": args.ensemble,
-        "shared": args.ensemble_share,
-        "seeds": [m.config.seed for m in members],
-        "best_epochs": [m.best_epoch for m in members],
-        "seconds": sum(m.seconds for m in members),
-    }
-    rel = release_ensemble(
-        models,
-        features,
-        cal,
+    rel, cal = release_members(
+        members,
+        ds,
         out,
-        data=ds.summary(),
-        training=training,
+        share=args.ensemble_share,
         validation_rmse={k: dataclasses.asdict(v) for k, v in table.items()},
-        val_imu=ds.imu[va],
-        val_desired=ds.desired[va],
         dynamic_batch=not args.no_dynamic,
+    )
+    defaults = ControllerConfig()
+    over = cal.table["over"]["u"]
+    print(
+        f"uncertainty on validation: {over['low'] * 100:.1f} % over {defaults.uncertainty_low:g}, "
+        f"{over['high'] * 100:.1f} % over {defaults.uncertainty_high:g}"
     )
     _print_release(rel, extra=[ckpt, plot])
     return 0

@@ -16,8 +16,10 @@ from automata.learn.card import build_card, write_card
 from automata.learn.export import PARITY_TOLERANCE, ExportReport, export
 
 if TYPE_CHECKING:
+    from automata.learn.dataset import Dataset
     from automata.learn.ensemble import Calibration, ImuFeatureRange
     from automata.learn.nets import LearnedIKD
+    from automata.learn.train import TrainResult
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,3 +134,56 @@ def release_ensemble(
     card["calibration"] = calibration.table
     card_json, card_md = write_card(report.path, card)
     return Release(report, card_json, card_md)
+
+
+def release_members(
+    members: list[TrainResult],
+    ds: Dataset,
+    out: Path,
+    *,
+    share: str,
+    validation_rmse: dict[str, dict[str, float]],
+    dynamic_batch: bool = True,
+) -> tuple[Release, Calibration]:
+    """Members trained by ``train_ensemble`` on ``ds``: the IMU range of the training split,
+    the calibration on validation (at the policy's default thresholds), the file and its card.
+    What `automata train --ensemble` and the bench's experiment share."""
+    from automata.config import ControllerConfig
+    from automata.learn import checkpoint
+    from automata.learn.ensemble import ImuFeatureRange, calibrate
+    from automata.learn.nets import LearnedIKD
+
+    tr, va = ds.train_index, ds.val_index
+    features = ImuFeatureRange.fit(ds.imu[tr], members[0].norm.imu_mean)
+    models = [m.model for m in members if isinstance(m.model, LearnedIKD)]
+    defaults = ControllerConfig()
+    cal = calibrate(
+        models,
+        features,
+        ds.imu[va],
+        ds.desired[va],
+        ds.command[va],
+        low=defaults.uncertainty_low,
+        high=defaults.uncertainty_high,
+    )
+    training = checkpoint.training_record(members[0])
+    training["ensemble"] = {
+        "members": len(members),
+        "shared": share,
+        "seeds": [m.config.seed for m in members],
+        "best_epochs": [m.best_epoch for m in members],
+        "seconds": sum(m.seconds for m in members),
+    }
+    rel = release_ensemble(
+        models,
+        features,
+        cal,
+        out,
+        data=ds.summary(),
+        training=training,
+        validation_rmse=validation_rmse,
+        val_imu=ds.imu[va],
+        val_desired=ds.desired[va],
+        dynamic_batch=dynamic_batch,
+    )
+    return rel, cal

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 import pytest
 import yaml
 
 from automata.bench.experiment import (
+    FALLBACK,
     HALL,
     ExperimentConfig,
     ExperimentResult,
@@ -50,7 +52,7 @@ def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
     assert quick.hall_model == quick.models.learned.parent / "hall_learned.onnx"
     assert quick.hall_model.with_suffix(".card.md").is_file()
     # Every controller drove every setting once.
-    expected = len(cfg.backyard_speeds) * 3 + len(cfg.indoor_speeds) * 2 + len(cfg.hall_speeds) * 3
+    expected = len(cfg.backyard_speeds) * 3 + len(cfg.indoor_speeds) * 2 + len(cfg.hall_speeds) * 4
     assert len(quick.laps) == expected
     assert {(r.track, r.mode) for r in quick.laps} == {
         ("backyard", "baseline"),
@@ -60,6 +62,7 @@ def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
         ("indoor", "learned"),
         (HALL, "baseline"),
         (HALL, "learned"),
+        (HALL, FALLBACK),
         (HALL, "hall_learned"),
     }
     for r in quick.laps:
@@ -67,6 +70,13 @@ def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
             assert r.model_share == 0.0
         else:  # the model drove (the learned one once its IMU window had filled)
             assert r.model_share > 0.5, (r.track, r.mode, r.speed)
+        # Only the ensemble blends; its weight is a mean of weights in [0, 1].
+        assert (r.mode == FALLBACK) == math.isfinite(r.blend_mean), (r.mode, r.blend_mean)
+        if r.mode == FALLBACK:
+            assert 0.0 <= r.blend_mean <= 1.0
+    # The ensemble is the learned model's: member 0 is the learned model, and it loads as one.
+    assert quick.models.ensemble.is_file()
+    assert "Uncertainty calibration" in quick.models.ensemble.with_suffix(".card.md").read_text()
     # The trained models satisfy the runtime's contract.
     car, imu = CarConfig(), ImuConfig()
     for kind in ("learned", "ablation"):
@@ -74,6 +84,8 @@ def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
         assert path is not None
         assert path.with_suffix(".card.md").is_file()
         IkdPolicy.from_config(ControllerConfig(mode=kind, model=path), car, imu)  # type: ignore[arg-type]
+    fallback = ControllerConfig(mode="learned", model=quick.models.ensemble)
+    assert IkdPolicy.from_config(fallback, car, imu).counters().blending
 
 
 def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) -> None:
@@ -94,7 +106,9 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
     hall = data["tracks"][HALL]
     assert hall["turns"] == ["T1", "T2", "T3", "T4", "T5"]
     assert hall["speeds"] == list(quick.config.hall_speeds)
-    assert list(hall["controllers"]) == ["baseline", "learned", "hall_learned"]
+    assert list(hall["controllers"]) == ["baseline", "learned", FALLBACK, "hall_learned"]
+    assert 0.0 <= hall["controllers"][FALLBACK]["blend_mean"] <= 1.0
+    assert data["models"]["ensemble"] == str(quick.models.ensemble)
     assert hall["paper_failure_ratio"] == pytest.approx(26 / 101)  # the paper's unseen terrain
     base = hall["controllers"]["baseline"]
     assert sum(map(sum, base["failed_turns"])) > 0  # 2.2 m/s on wet tile fails a turn
@@ -127,7 +141,7 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
 
 def test_laps_are_paired_across_controllers() -> None:
     cfg = ExperimentConfig(laps=2, backyard_speeds=(2.0,), indoor_speeds=(2.4,))
-    specs = lap_specs(cfg, Models(Path("l.onnx"), Path("a.onnx")))
+    specs = lap_specs(cfg, Models(Path("l.onnx"), Path("a.onnx"), Path("e.onnx")))
     back = specs["backyard"]
     assert len(back) == 2 * 3
     by_trial: dict[int, set[int]] = {}
@@ -143,7 +157,7 @@ def test_laps_are_paired_across_controllers() -> None:
 
 def test_hall_laps_take_any_mode_and_its_own_model() -> None:
     cfg = ExperimentConfig(laps=2, hall_speeds=(2.0, 2.4))
-    models = Models(Path("l.onnx"), Path("a.onnx"))
+    models = Models(Path("l.onnx"), Path("a.onnx"), Path("e.onnx"))
     own = Models.in_dir(Path("m"), HALL)
     assert own.learned == Path("m/hall_learned.onnx")
     # Without its own model (not trained yet) the hall has the backyard models' laps only.
