@@ -23,8 +23,12 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from automata.config import ConfigError
+
+if TYPE_CHECKING:
+    from automata.bench.experiment import ExperimentConfig
 
 DEFAULT_OUT = Path("bench-experiment")  # relative to where the command is typed
 # fast.TRACKS' names (a test keeps them equal): not imported, fast pulls in the whole runtime.
@@ -93,21 +97,35 @@ def _configure_experiment(p: argparse.ArgumentParser) -> None:
     _add_collect_where(p)
 
 
+_FIELD = "field"  # --collect-track: the wall-free field (ExperimentConfig.collect_track None)
+
+
 def _add_collect_where(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--collect-track",
-        choices=TRACK_CHOICES,
+        choices=(*TRACK_CHOICES, _FIELD),
         default=None,
-        help="collect the training data on this track between its walls (default: the "
-        "wall-free field the shipped models were collected in)",
+        help="collect the training data on this track between its walls (default: backyard, "
+        "as a user must); field: the endless wall-free field, with the random driver",
     )
     p.add_argument(
         "--collect-drive",
         choices=("random", "route"),
-        default="random",
+        default=None,
         help="how the collection drives on the track: random (collision check and geofence) "
-        "or route (the baseline at random speeds with curvature perturbations)",
+        "or route (the baseline at random speeds with curvature perturbations; the default)",
     )
+
+
+def _collect_where(cfg: ExperimentConfig, args: argparse.Namespace) -> ExperimentConfig:
+    """``cfg`` with the collection the options name, else its own."""
+    if args.collect_track == _FIELD:
+        cfg = replace(cfg, collect_track=None, collect_drive=args.collect_drive or "random")
+    elif args.collect_track is not None:
+        cfg = replace(cfg, collect_track=args.collect_track)
+    if args.collect_drive is not None:
+        cfg = replace(cfg, collect_drive=args.collect_drive)
+    return cfg
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
@@ -116,7 +134,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
     cfg = ExperimentConfig.quick(args.seed) if args.quick else ExperimentConfig(seed=args.seed)
     try:
-        cfg = replace(cfg, collect_track=args.collect_track, collect_drive=args.collect_drive)
+        cfg = _collect_where(cfg, args)
         if args.no_hall:
             cfg = replace(cfg, hall=False)
         if args.laps is not None:
@@ -180,9 +198,7 @@ def _run_models(args: argparse.Namespace) -> int:
     )
 
     try:
-        cfg = ExperimentConfig(
-            seed=args.seed, collect_track=args.collect_track, collect_drive=args.collect_drive
-        )
+        cfg = _collect_where(ExperimentConfig(seed=args.seed), args)
     except ValueError as e:
         return _fail("models", str(e), 2)
     progress = not args.no_progress

@@ -1,12 +1,13 @@
 """The paper's experiment on the mocked car, in fast mode: collect, train, drive, report.
 
-1. Collection: the random driver (v in [0, 3] m/s, c in [-1.35, 1.35] 1/m) for
-   ``collect_minutes`` simulated minutes over the backyard terrain, split into
-   ``collect_sessions`` recordings driven in parallel (``fast.run_collection``); or, with
-   ``collect_track``, on that track between its walls with ``collect_drive`` (random or route),
-   as a user must collect.
+1. Collection: ``collect_minutes`` simulated minutes on the backyard track between its walls,
+   as a user must collect, with ``collect_drive`` (the paper's random (v, c), v in [0, 3] m/s,
+   c in [-1.35, 1.35] 1/m, under the collision check and the geofence; or route), split into
+   ``collect_sessions`` recordings driven in parallel (``fast.run_collection``); with
+   ``collect_track`` None, in the endless wall-free field over the backyard terrain instead.
 2. Training: the learned and the ablation models with ``automata.learn`` from those recordings,
-   exported as ``backyard_learned.onnx`` and ``backyard_ablation.onnx`` with their cards.
+   exported as ``backyard_learned.onnx`` and ``backyard_ablation.onnx`` with their cards, and
+   the learned model's ensemble (``ensemble`` members) as ``backyard_learned_ensemble.onnx``.
 3. Driving: the backyard track with baseline, ablation and learned at 1.6 to 2.5 m/s and the
    indoor track (unseen wood) with baseline and learned at 2.4 to 2.8 m/s, ``laps`` laps per
    setting, every lap seeded (``lap_seed``); the laps are spread over ``workers`` processes.
@@ -111,10 +112,14 @@ class ExperimentConfig:
     corridor_width: float = CORRIDOR_WIDTH
     carrot_distance: float = CARROT_DISTANCE
     workers: int = 2
-    # Where the training data are collected: None, the wall-free field with the random driver
-    # (how the shipped models were made); a track, between its walls as a user must, driven
-    # by ``collect_drive`` (random: collision check and geofence; route: the baseline).
-    collect_track: TrackName | None = None
+    # Where the training data are collected: a track, between its walls as a user must,
+    # driven by ``collect_drive`` (random: the paper's uniform (v, c) with the collision check
+    # and the geofence; route: the baseline at random speeds with curvature perturbations);
+    # None, the endless wall-free field with the random driver (the models shipped before
+    # issue 12). Random on the walled backyard trained the best of the four tried (seed 0,
+    # 30 minutes, 5 laps at each of 2.0-2.5 m/s): 25 failed turns, against 32 for route and
+    # random mixed, 33 for route trained 100 epochs and 39 for route.
+    collect_track: TrackName | None = "backyard"
     collect_drive: CollectDrive = "random"
     # The harder unseen track (module docstring, step 4). Its 150 laps (0.74x a backyard lap's
     # CPU each), its 10 minutes of route collection (2.6x the field's CPU per simulated minute:

@@ -318,7 +318,18 @@ def format_text(s: TrackSummary) -> str:
     if ratio is not None:
         key = RATIO_REFERENCE[s.track]
         lines.append(f"  /base: failed turns against the baseline's; paper ({key}): {ratio:.3f}")
+    lines += [f"  {line}" for line in _blend_lines(s)]
     return "\n".join(lines)
+
+
+def _blend_lines(s: TrackSummary) -> list[str]:
+    """A line per controller that blends towards the baseline (an ensemble model)."""
+    return [
+        f"{mode}: the baseline's mean weight in its command {c.blend_mean:.3f} "
+        "(the uncertainty blend, over the model's steps)"
+        for mode, c in s.controllers.items()
+        if math.isfinite(c.blend_mean)
+    ]
 
 
 def format_markdown(s: TrackSummary) -> str:
@@ -341,6 +352,9 @@ def format_markdown(s: TrackSummary) -> str:
             f"{c.cross_track_mean:.3f} m | {_pct(c.model_share)} |"
         )
         out.append(line + (f" {_ratio(s.failure_ratio(mode))} |" if ratio is not None else ""))
+    blends = _blend_lines(s)
+    if blends:
+        out += ["", *blends]
     for mode, c in s.controllers.items():
         paper = s.paper_table(mode)
         out += ["", f"**{mode}** (bench" + (" \\| paper)" if paper else ")"), ""]

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from automata.bench.fast import FailureRecord, LapResult
 from automata.bench.report import (
@@ -130,3 +132,22 @@ def test_hall_shows_each_controllers_failures_against_the_baseline() -> None:
     yard = summarise([], "backyard", TURNS, [2.0], ["baseline", "learned"], 1)
     assert "/base" not in format_text(yard)
     assert "baseline's" not in format_markdown(yard)
+
+
+def test_a_blending_controller_reports_its_mean_baseline_weight() -> None:
+    turns = ["T1", "T2", "T3", "T4", "T5"]
+    laps = [
+        _lap("baseline", 2.0, 0, ["T2"], track="hall"),
+        dataclasses.replace(_lap("learned_fallback", 2.0, 0, [], track="hall"), blend_mean=0.2),
+        dataclasses.replace(_lap("learned_fallback", 2.0, 1, [], track="hall"), blend_mean=0.4),
+    ]
+    modes = ["baseline", "learned_fallback"]
+    s = summarise(laps, "hall", turns, [2.0], modes, 2)
+    assert s.controllers["learned_fallback"].blend_mean == pytest.approx(0.3)
+    assert math.isnan(s.controllers["baseline"].blend_mean)
+    line = "learned_fallback: the baseline's mean weight in its command 0.300"
+    assert line in format_text(s)
+    assert line in format_markdown(s)
+    # No blending controller, no such line.
+    plain = summarise(laps[:1], "hall", turns, [2.0], ["baseline"], 1)
+    assert "mean weight" not in format_text(plain) + format_markdown(plain)

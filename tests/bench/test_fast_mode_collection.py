@@ -130,14 +130,15 @@ def test_the_wall_free_field_still_collects_without_a_route() -> None:
         collection_config(bench_config(), seed=1, out_dir=Path("unused"), drive="route")
 
 
-def test_the_experiment_can_collect_on_a_track_and_defaults_to_the_field() -> None:
+def test_the_experiment_collects_between_the_backyards_walls_unless_told() -> None:
     from automata.bench.experiment import ExperimentConfig
 
     default = ExperimentConfig()
-    assert (default.collect_track, default.collect_drive) == (None, "random")
+    assert (default.collect_track, default.collect_drive) == ("backyard", "random")
+    assert ExperimentConfig(collect_track=None).collect_track is None  # the wall-free field
     ExperimentConfig(collect_track="indoor", collect_drive="route")
     with pytest.raises(ValueError, match="needs a collect_track"):
-        ExperimentConfig(collect_drive="route")
+        ExperimentConfig(collect_track=None, collect_drive="route")
 
 
 def test_cli_route_collection_on_the_hall_touches_no_wall(
