@@ -498,6 +498,37 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
     return 0 if report.completed else 1
 
 
+# --- wire-collect --------------------------------------------------------------------------
+
+
+def _configure_wire_collect(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--drive", choices=("random", "route"), default="route")
+    p.add_argument("--minutes", type=float, default=10.0, help="wall time (default 10)")
+    p.add_argument("--track", choices=TRACK_CHOICES, default="backyard")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+def _run_wire_collect(args: argparse.Namespace) -> int:
+    from automata.bench.experiment import CARROT_DISTANCE
+    from automata.bench.wire_collect import run_wire_collect
+
+    if not args.minutes > 0:
+        return _fail("wire-collect", f"--minutes: must be > 0, got {args.minutes}", 2)
+    report = run_wire_collect(
+        drive=args.drive,
+        minutes=args.minutes,
+        track=args.track,
+        seed=args.seed,
+        carrot_distance=CARROT_DISTANCE,
+    )
+    if args.json:
+        print(json.dumps(asdict(report) | {"collisions": report.collisions}))
+    else:
+        print(report.text())
+    return 0 if report.collisions == 0 else 1
+
+
 # --- faults ----------------------------------------------------------------------------
 
 
@@ -603,6 +634,12 @@ VERBS: dict[str, Verb] = {
         "one lap of the real `automata run` process on the fake devices (what make bench shows)",
         _configure_wire_lap,
         _run_wire_lap,
+    ),
+    "wire-collect": Verb(
+        "`automata collect` with drive: random or route, the real process on the fake devices "
+        "between a track's walls; exit 1 if it touched a wall",
+        _configure_wire_collect,
+        _run_wire_collect,
     ),
     "faults": Verb(
         "the fault matrix: the real `automata run` on the fake devices, one fault per run",

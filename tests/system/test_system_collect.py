@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 from collections import Counter
 from pathlib import Path
@@ -87,3 +88,21 @@ def test_route_collect_follows_the_route_and_records_the_collector(tmp_path: Pat
     statuses = [r.message for r in records if r.topic == schema.TOPIC_COLLECT]
     assert all(isinstance(m, dict) and m["drive"] == "route" for m in statuses)
     assert any(isinstance(m, dict) and m["offset"] != 0.0 for m in statuses)  # perturbed
+
+
+def test_wire_collect_drives_between_the_walls_and_records(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """`automata bench wire-collect`: the real process collects with drive: route between the
+    simulated backyard's walls; the report counts the walls touched (none) and the files."""
+    from automata.cli import main
+
+    argv = ["bench", "wire-collect", "--drive", "route", "--minutes", "0.25", "--json"]
+    assert main(argv) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert (report["drive"], report["track"]) == ("route", "backyard")
+    assert report["minutes"] >= 0.25
+    assert report["distance_m"] > 5.0  # it drove the route, not stood at the start
+    assert report["collisions"] == 0, report["failures"]
+    assert report["recordings"] >= 1
+    assert "| route" in report["last_status"]  # the collector's counters, from the process

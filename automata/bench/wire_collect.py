@@ -1,0 +1,115 @@
+"""`automata collect` with an automatic drive: the real process between the simulated walls.
+
+The wire bench's check of the collect drives (issue 12's goal: ten minutes of ``drive: random``
+and of ``drive: route`` without touching a wall). The real `automata collect` process drives
+the simulated car on a walled track through the fake devices (VN-100 and VESC on ptys, the
+Hokuyo on TCP with the simulator's scans, LOC2 poses over UDP) for ``minutes`` of wall time,
+on the process's own clock; the report counts every wall the body touched (the simulator
+puts the car back on the path after the blamed turn, as in the laps), the distance driven,
+and the last status line, which carries the collector's counters.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+from automata.bench.fast import COLLECT_STUCK_S, TRACKS, CollectDrive, TrackName, track_for
+from automata.bench.sim_world import SimWorld
+from automata.bench.simulator import SimConfig, Simulator
+from automata.bench.terrain import Terrain
+from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.config import load, shipped
+
+
+class WireCollectError(RuntimeError):
+    """The process stopped before the collection's time was up."""
+
+
+@dataclass(frozen=True, slots=True)
+class WireCollectReport:
+    drive: str
+    track: str
+    minutes: float  # wall time the process collected for
+    sim_seconds: float
+    distance_m: float
+    failures: tuple[tuple[str, str], ...]  # (turn, kind): a wall touched, or stuck
+    recordings: int  # MCAP files the process wrote
+    last_status: str
+
+    @property
+    def collisions(self) -> int:
+        return sum(1 for _, kind in self.failures if kind == "collision")
+
+    def text(self) -> str:
+        fails = ", ".join(f"{t} ({k})" for t, k in self.failures) or "none"
+        return "\n".join(
+            [
+                f"wire-mode collect: automata collect (drive: {self.drive}) on the mocked car, "
+                f"{self.track} track, {self.minutes:.1f} min",
+                f"  {self.distance_m:.0f} m in {self.sim_seconds:.0f} s; walls touched: "
+                f"{self.collisions}; failures: {fails}",
+                f"  recordings: {self.recordings} file(s)",
+                f"  last status: {self.last_status}",
+            ]
+        )
+
+
+def run_wire_collect(
+    *,
+    drive: CollectDrive,
+    minutes: float,
+    track: TrackName = "backyard",
+    seed: int = 0,
+    carrot_distance: float | None = None,
+) -> WireCollectReport:
+    """Collect for ``minutes`` of wall time with the real process; what the car hit."""
+    cfg = load(shipped("bench"))
+    setup = TRACKS[track]
+    walls = track_for(setup.route_file, 1.0)
+    terrain = Terrain.generate(setup.layout, seed, 0)
+    # Collecting, the car stands still on purpose (a drawn speed near 0, a blocked arc):
+    # stuck only after as long as the fast-mode collection allows.
+    sim_cfg = SimConfig(jitter_per_lap=False, stuck_seconds=COLLECT_STUCK_S)
+    sim = Simulator(walls, terrain, seed=seed, car_config=cfg.car, config=sim_cfg)
+    world = SimWorld(sim, cfg.car)
+    with TemporaryDirectory(prefix="automata-wire-collect-") as tmp:
+        directory = Path(tmp)
+        bench = WireThread(lambda: Wire(world, directory, car=cfg.car, seed=seed))
+        overrides = {
+            "collect.drive": drive,
+            "collect.seed": str(seed),
+            "route.file": str(setup.route_file),
+        }
+        if carrot_distance is not None:
+            overrides["controller.carrot_distance"] = str(carrot_distance)
+        with bench:
+            overrides |= bench.wire.overrides()
+            with RuntimeProcess("collect", overrides) as proc:
+                proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
+                t0, start_s, start_m = time.monotonic(), sim.time, sim.distance
+                # A wall touched is recorded by the simulator itself; the wait ends early
+                # only if the process does.
+                exited = bench.wire.wait_until(lambda: proc.returncode is not None, minutes * 60)
+                elapsed = time.monotonic() - t0
+                if exited:
+                    raise WireCollectError(f"automata collect exited early:\n{proc.output}")
+                sim_seconds, distance = sim.time - start_s, sim.distance - start_m
+                status = next(
+                    (line for line in reversed(proc.lines) if " | " in line and "collect " in line),
+                    "",
+                )
+                proc.terminate()
+            recordings = len(list(bench.wire.recordings.glob("*.mcap")))
+    return WireCollectReport(
+        drive=drive,
+        track=track,
+        minutes=elapsed / 60.0,
+        sim_seconds=sim_seconds,
+        distance_m=distance,
+        failures=tuple((f.turn, f.kind) for f in world.failures),
+        recordings=recordings,
+        last_status=status.split(": ", 1)[-1],
+    )
