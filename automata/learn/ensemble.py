@@ -36,16 +36,15 @@ from torch import Tensor, nn
 from automata.control import model_interface as mi
 from automata.control.ikd import session_options
 from automata.learn.dataset import Dataset
-from automata.learn.errors import ExportError, ParityError
+from automata.learn.errors import ParityError
 from automata.learn.export import (
-    OPSET,
     PARITY_TOLERANCE,
     ExportReport,
     _finish,
     _to_onnx,
-    _write_atomically,
-    dynamic_path_for,
+    checked_target,
     model_metadata,
+    write_verified,
 )
 from automata.learn.nets import LearnedIKD
 from automata.learn.train import TrainConfig, TrainResult, train
@@ -402,11 +401,7 @@ def export_ensemble(
 ) -> ExportReport:
     """Export the members as one graph, check it against the members one by one in torch on
     (imu, desired) (batch-1 sample by sample, and the dynamic twin in one batch), then write."""
-    path = Path(path)
-    if path.suffix != ".onnx":
-        raise ExportError(f"{path}: the model file must end in .onnx")
-    if desired.shape[0] == 0:
-        raise ExportError("parity needs at least one sample (the validation split is empty)")
+    path = checked_target(path, desired)
     for m in members:
         m.eval()
     graph = StackedEnsemble(members, features).eval()
@@ -433,18 +428,4 @@ def export_ensemble(
         )
         sd = ort.InferenceSession(dyn_data, session_options(), providers=["CPUExecutionProvider"])
         dyn_parity, _ = _parity(_run_all(sd, imu, desired), want, path, "dynamic batch")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomically(path, data)
-    dyn_path = None
-    if dyn_data is not None:
-        dyn_path = dynamic_path_for(path)
-        _write_atomically(dyn_path, dyn_data)
-    return ExportReport(
-        path=path,
-        dynamic_path=dyn_path,
-        opset=OPSET,
-        parity_samples=int(desired.shape[0]),
-        parity_max_abs=parity,
-        parity_dynamic_max_abs=dyn_parity,
-        metadata=meta,
-    )
+    return write_verified(path, data, dyn_data, meta, len(desired), parity, dyn_parity)

@@ -198,11 +198,7 @@ def export(
     latency: dict[str, Any] | None = None,
 ) -> ExportReport:
     """Export, verify against torch on (imu, desired) and only then write the file(s)."""
-    path = Path(path)
-    if path.suffix != ".onnx":
-        raise ExportError(f"{path}: the model file must end in .onnx")
-    if desired.shape[0] == 0:
-        raise ExportError("parity needs at least one sample (the validation split is empty)")
+    path = checked_target(path, desired)
     model.eval()
     imu_window = int(getattr(model, "imu_window", mi.IMU_WINDOW))
     meta = model_metadata(kind, data_hash, created, imu_window, latency)
@@ -231,6 +227,29 @@ def export(
                 f"{dynamic_path_for(path)}: onnxruntime differs from torch by {dyn_parity:.3g} "
                 f"> {PARITY_TOLERANCE}; no model written"
             )
+    return write_verified(path, data, dyn_data, meta, len(desired), parity, dyn_parity)
+
+
+def checked_target(path: str | Path, desired: npt.NDArray[np.float32]) -> Path:
+    """The model file's path, once it is one and there are samples to check parity on."""
+    path = Path(path)
+    if path.suffix != ".onnx":
+        raise ExportError(f"{path}: the model file must end in .onnx")
+    if desired.shape[0] == 0:
+        raise ExportError("parity needs at least one sample (the validation split is empty)")
+    return path
+
+
+def write_verified(
+    path: Path,
+    data: bytes,
+    dyn_data: bytes | None,
+    meta: dict[str, str],
+    samples: int,
+    parity: float,
+    dyn_parity: float | None,
+) -> ExportReport:
+    """Write graphs whose parity was checked (the dynamic twin beside the file), and say so."""
     path.parent.mkdir(parents=True, exist_ok=True)
     _write_atomically(path, data)
     dyn_path = None
@@ -241,7 +260,7 @@ def export(
         path=path,
         dynamic_path=dyn_path,
         opset=OPSET,
-        parity_samples=int(desired.shape[0]),
+        parity_samples=samples,
         parity_max_abs=parity,
         parity_dynamic_max_abs=dyn_parity,
         metadata=meta,

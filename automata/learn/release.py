@@ -61,13 +61,28 @@ def release(
         latency=_latency(data),
     )
     inputs = [mi.INPUT_IMU, mi.INPUT_DESIRED] if kind == "learned" else [mi.INPUT_DESIRED]
-    card = build_card(
+    card = _card(report, kind, inputs, mi.OUTPUT_COMMAND, data, training, validation_rmse)
+    card_json, card_md = write_card(report.path, card)
+    return Release(report, card_json, card_md)
+
+
+def _card(
+    report: ExportReport,
+    kind: mi.ModelKind,
+    inputs: list[str],
+    output: str,
+    data: dict[str, Any],
+    training: dict[str, Any],
+    validation_rmse: dict[str, dict[str, float]],
+) -> dict[str, Any]:
+    """The card of an exported file: what it is, its data, its training and its parity."""
+    return build_card(
         model_path=report.path,
         model_sha256=hashlib.sha256(report.path.read_bytes()).hexdigest(),
         kind=kind,
         metadata=report.metadata,
         inputs=inputs,
-        output=mi.OUTPUT_COMMAND,
+        output=output,
         data=data,
         training=training,
         validation_rmse=validation_rmse,
@@ -80,8 +95,6 @@ def release(
             "dynamic_file": report.dynamic_path.name if report.dynamic_path else None,
         },
     )
-    card_json, card_md = write_card(report.path, card)
-    return Release(report, card_json, card_md)
 
 
 def release_ensemble(
@@ -112,25 +125,9 @@ def release_ensemble(
         dynamic_batch=dynamic_batch,
         latency=_latency(data),
     )
-    card = build_card(
-        model_path=report.path,
-        model_sha256=hashlib.sha256(report.path.read_bytes()).hexdigest(),
-        kind="learned",
-        metadata=report.metadata,
-        inputs=[mi.INPUT_IMU, mi.INPUT_DESIRED],
-        output=", ".join(mi.ENSEMBLE_OUTPUTS),
-        data=data,
-        training=training,
-        validation_rmse=validation_rmse,
-        export={
-            "opset": report.opset,
-            "parity_samples": report.parity_samples,
-            "parity_max_abs": report.parity_max_abs,
-            "parity_dynamic_max_abs": report.parity_dynamic_max_abs,
-            "parity_tolerance": PARITY_TOLERANCE,
-            "dynamic_file": report.dynamic_path.name if report.dynamic_path else None,
-        },
-    )
+    inputs = [mi.INPUT_IMU, mi.INPUT_DESIRED]
+    output = ", ".join(mi.ENSEMBLE_OUTPUTS)
+    card = _card(report, "learned", inputs, output, data, training, validation_rmse)
     card["calibration"] = calibration.table
     card_json, card_md = write_card(report.path, card)
     return Release(report, card_json, card_md)
