@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import tempfile
@@ -428,6 +429,7 @@ def _run_lap(args: argparse.Namespace) -> int:
                     "failed_turns": sorted(r.failed_turns),
                     "cross_track_mean_m": r.cross_track_mean,
                     "model_share": r.model_share,
+                    "blend_mean": r.blend_mean if math.isfinite(r.blend_mean) else None,
                     "sim_seconds": r.sim_seconds,
                     "wall_seconds": wall,
                 }
@@ -445,6 +447,8 @@ def _run_lap(args: argparse.Namespace) -> int:
         f"  mean cross-track error {r.cross_track_mean:.3f} m (max {r.cross_track_max:.2f}); "
         f"model command on {100 * r.model_share:.0f}% of steps"
     )
+    if math.isfinite(r.blend_mean):
+        print(f"  the baseline's mean weight in the ensemble's command {r.blend_mean:.3f}")
     return 0
 
 
