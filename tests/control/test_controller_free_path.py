@@ -131,10 +131,17 @@ def test_the_shipped_models_never_drive_faster_than_the_free_path_allows(
         cap = free_path_cap(cfg, r)
         assert r.final.command.speed <= cap + EPS, (i, r.final.command.speed, cap, r.policy)
     # The cap the supervisor applied is the baseline's (a little under the bound above: it
-    # also allows for one step driven before braking).
-    for r in results:
+    # also allows for one step driven before braking). Approaching the wall at the cap, the
+    # cap falls at max_decel itself, so a command a hair above it follows at max_decel: the
+    # final speed is the cap, or the previous one braked at max_decel towards it.
+    step_decel = cfg.car.max_decel * PERIOD_NS / 1e9
+    for prev, r in zip([None, *results], results, strict=False):
         assert r.decision is not None
-        assert r.final.command.speed <= r.decision.speed_cap + EPS
+        v, cap = r.final.command.speed, r.decision.speed_cap
+        if v > cap + EPS:
+            assert prev is not None
+            assert Limit.DECEL in r.final.limits, (v, cap)
+            assert v == pytest.approx(prev.final.command.speed - step_decel, abs=1e-6)
     creeping = [
         r
         for r in results

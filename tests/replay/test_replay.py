@@ -104,8 +104,8 @@ def test_the_cli_writes_steps_summary_and_plot(
     steps = summary["overall"]["steps"]
     assert summary["overall"]["same_as_sent"] == steps
     assert summary["controller_mode"] == "learned"
-    assert summary["latency"]["shift_s"] == 0.08  # the shipped model's card: fixed 0.08 s
-    assert "card" in summary["latency"]["shift_source"]
+    assert summary["latency"]["shift_s"] == 0.08  # the shipped model's metadata: fixed 0.08 s
+    assert "metadata" in summary["latency"]["shift_source"]
     assert summary["latency"]["recording_estimate"]["value_s"] >= 0.0
     labels = [t["label"] for t in summary["turns"]]
     assert labels == [f"T{i}" for i in range(1, 9)]

@@ -74,9 +74,9 @@ def test_the_process_logs_its_latency_beside_the_models(
     recorded_run: tuple[list[Path], str],
 ) -> None:
     _, output = recorded_run
-    assert "model latency 80.0 ms (fixed, from the card)" in output
+    assert "model latency 80.0 ms (fixed, from the metadata)" in output
     shutdown = [
         line for line in output.splitlines() if "latency at shutdown: car (closed loop) " in line
     ]
     assert shutdown, output[-2000:]
-    assert shutdown[0].endswith("| model 80.0 ms (fixed, from the card)")
+    assert shutdown[0].endswith("| model 80.0 ms (fixed, from the metadata)")
