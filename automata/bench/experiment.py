@@ -80,10 +80,10 @@ HALL: Final = "hall"
 HALL_SPEEDS: Final = (1.6, 1.8, 2.0, 2.2, 2.4)
 _TRACK_IDS: Final = {"backyard": 1, "indoor": 2, "hall": 3}
 FALLBACK: Final = "learned_fallback"
-ENSEMBLE_SHARE: Final = "trunk"  # the members' shared layers: the step's cost ~1.5x one model
 """The controller of the backyard's ensemble (``<track>_learned_ensemble.onnx``): the learned
 mode, whose policy blends towards the baseline as the members disagree or the IMU leaves the
 training range (``automata.control.uncertainty_blend``). Driven on the hall."""
+ENSEMBLE_SHARE: Final = "trunk"  # the members' shared layers: the step's cost ~1.5x one model
 _COLLECT_SEED_TAG: Final = 99  # keeps the collection's seeds apart from the laps'
 _PROGRESS_EVERY_S: Final = 10.0  # simulated seconds between a collection's progress reports
 _POLL_S: Final = 0.2  # how often the parent looks at the workers' progress queue
@@ -117,8 +117,9 @@ class ExperimentConfig:
     # and the geofence; route: the baseline at random speeds with curvature perturbations);
     # None, the endless wall-free field with the random driver (the models shipped before
     # issue 12). Random on the walled backyard trained the best of the four tried (seed 0,
-    # 30 minutes, 5 laps at each of 2.0-2.5 m/s): 25 failed turns, against 32 for route and
-    # random mixed, 33 for route trained 100 epochs and 39 for route.
+    # 30 minutes, 5 laps at each of 2.0-2.5 m/s, every failure counted): 25 failures, against
+    # 32 for route and random mixed, 33 for route trained 100 epochs and 39 for route
+    # (benchmarks/collection_modes.py).
     collect_track: TrackName | None = "backyard"
     collect_drive: CollectDrive = "random"
     # The harder unseen track (module docstring, step 4). Its 150 laps (0.74x a backyard lap's
@@ -172,7 +173,7 @@ class ExperimentConfig:
 
 @dataclass(frozen=True, slots=True)
 class Models:
-    """The two models trained on one track's data (the backyard's unless named otherwise)."""
+    """The models trained on one track's data (the backyard's unless named otherwise)."""
 
     learned: Path
     ablation: Path
