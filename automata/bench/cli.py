@@ -113,8 +113,9 @@ def _add_collect_where(p: argparse.ArgumentParser) -> None:
         "--collect-drive",
         choices=("random", "route"),
         default=None,
-        help="how the collection drives on the track: random (collision check and geofence) "
-        "or route (the baseline at random speeds with curvature perturbations; the default)",
+        help="how the collection drives on the track: random (the default: the paper's "
+        "uniform (v, c) with the collision check and the geofence) or route (the baseline at "
+        "random speeds with curvature perturbations)",
     )
 
 
