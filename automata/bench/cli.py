@@ -516,17 +516,20 @@ def _configure_wire_collect(p: argparse.ArgumentParser) -> None:
 
 def _run_wire_collect(args: argparse.Namespace) -> int:
     from automata.bench.experiment import CARROT_DISTANCE
-    from automata.bench.wire_collect import run_wire_collect
+    from automata.bench.wire_collect import WireCollectError, run_wire_collect
 
     if not args.minutes > 0:
         return _fail("wire-collect", f"--minutes: must be > 0, got {args.minutes}", 2)
-    report = run_wire_collect(
-        drive=args.drive,
-        minutes=args.minutes,
-        track=args.track,
-        seed=args.seed,
-        carrot_distance=CARROT_DISTANCE,
-    )
+    try:
+        report = run_wire_collect(
+            drive=args.drive,
+            minutes=args.minutes,
+            track=args.track,
+            seed=args.seed,
+            carrot_distance=CARROT_DISTANCE,
+        )
+    except WireCollectError as e:
+        return _fail("wire-collect", str(e))
     if args.json:
         print(json.dumps(asdict(report) | {"collisions": report.collisions}))
     else:

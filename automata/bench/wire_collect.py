@@ -20,6 +20,7 @@ from automata.bench.fast import COLLECT_STUCK_S, TRACKS, CollectDrive, TrackName
 from automata.bench.sim_world import SimWorld
 from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import Terrain
+from automata.bench.track import CORRIDOR_WIDTH
 from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
 from automata.config import load, shipped
 
@@ -68,7 +69,7 @@ def run_wire_collect(
     """Collect for ``minutes`` of wall time with the real process; what the car hit."""
     cfg = load(shipped("bench"))
     setup = TRACKS[track]
-    walls = track_for(setup.route_file, 1.0)
+    walls = track_for(setup.route_file, CORRIDOR_WIDTH)
     terrain = Terrain.generate(setup.layout, seed, 0)
     # Collecting, the car stands still on purpose (a drawn speed near 0, a blocked arc):
     # stuck only after as long as the fast-mode collection allows.
