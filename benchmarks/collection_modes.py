@@ -7,7 +7,7 @@ Collects the experiment's 30 simulated minutes on the walled backyard twice, wit
 issue 12), all seed 0 as ``automata bench experiment``; trains the learned model on each, on
 the two walled ones together, and on the route's data for 100 epochs; and drives each N
 seeded laps at 2.0-2.5 m/s (where the controllers differ), with the baseline on the same laps.
-Prints every failure per speed (a turn failed twice in a lap counts twice). Takes about 25
+Prints every failure per speed (a turn failed twice in a lap counts twice). Takes over 30
 minutes on the 2-core dev machine. Figures, not a test: how the experiment's default
 collection (``ExperimentConfig.collect_drive``) was chosen.
 """
