@@ -23,6 +23,7 @@ import numpy.typing as npt
 from automata.config import CarConfig, ControllerConfig
 from automata.messages import Scan
 from automata.planning.free_path import Footprint, FreePath
+from automata.planning.scan_points import ScanPoints
 from automata.planning.speed_profile import stopping_distance
 
 F64 = npt.NDArray[np.float64]
@@ -42,12 +43,10 @@ class ArcClearance:
     """Free paths of arbitrary arcs for one car; ``clear`` applies the stopping rule."""
 
     __slots__ = (
-        "_angles",
         "_body",
         "_cache",
-        "_cos",
         "_envelope",
-        "_sin",
+        "_scan_points",
         "dt",
         "horizon",
         "max_decel",
@@ -79,9 +78,7 @@ class ArcClearance:
         self.mount_x = mount_x
         self.horizon = self.need(max(car.max_speed, 0.0)) + _HORIZON_SLACK_M
         self._cache: dict[tuple[float, ...], FreePath] = {}
-        self._angles: npt.NDArray[np.float32] | None = None
-        self._cos: F64 = np.empty(0)
-        self._sin: F64 = np.empty(0)
+        self._scan_points = ScanPoints(mount_x)
 
     def need(self, speed: float) -> float:
         """Free path (m) the car needs at ``speed``: one period's and the reaction's travel,
@@ -165,13 +162,7 @@ class ArcClearance:
 
     def _points(self, scan: Scan) -> tuple[F64, F64]:
         """The scan's returns in the base frame (NaN where a beam saw nothing)."""
-        if scan.angles is not self._angles:
-            if self._angles is None or not np.array_equal(scan.angles, self._angles):
-                angles = np.asarray(scan.angles, dtype=np.float64)
-                self._cos, self._sin = np.cos(angles), np.sin(angles)
-            self._angles = scan.angles
-        ranges = np.asarray(scan.ranges_m, dtype=np.float64)
-        return self.mount_x + ranges * self._cos, ranges * self._sin
+        return self._scan_points.of(scan)
 
 
 # Among arcs whose free paths tie (an open field; or all 0 beside a wall), the one nearest the

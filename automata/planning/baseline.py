@@ -21,6 +21,7 @@ import numpy.typing as npt
 from automata.config import CarConfig, ControllerConfig
 from automata.messages import Command, Scan
 from automata.planning.free_path import Footprint, FreePath
+from automata.planning.scan_points import ScanPoints
 from automata.planning.speed_profile import (
     stoppable_speed,
     stopping_distance,
@@ -88,12 +89,10 @@ class Baseline:
     """f_B+ for one car. Pure: every input is an argument; it keeps only precomputed geometry."""
 
     __slots__ = (
-        "_angles",
-        "_cos",
         "_free_path",
+        "_points",
         "_radius",
         "_sign",
-        "_sin",
         "_straighter",
         "curvatures",
         "dt",
@@ -130,9 +129,7 @@ class Baseline:
             ),
             horizon=self.horizon,
         )
-        self._angles: npt.NDArray[np.float32] | None = None
-        self._cos: F64 = np.empty(0)
-        self._sin: F64 = np.empty(0)
+        self._points = ScanPoints(mount_x)
 
     @property
     def envelope(self) -> Footprint:
@@ -147,13 +144,7 @@ class Baseline:
         """Free path (m, capped at ``horizon``) of every sampled arc; all free without a scan."""
         if scan is None:
             return np.full(self.curvatures.size, self.horizon)
-        if scan.angles is not self._angles:
-            if self._angles is None or not np.array_equal(scan.angles, self._angles):
-                angles = np.asarray(scan.angles, dtype=np.float64)
-                self._cos, self._sin = np.cos(angles), np.sin(angles)
-            self._angles = scan.angles
-        ranges = np.asarray(scan.ranges_m, dtype=np.float64)
-        return self._free_path.compute(self.mount_x + ranges * self._cos, ranges * self._sin)
+        return self._free_path.compute(*self._points.of(scan))
 
     def miss_distances(self, carrot_x: float, carrot_y: float) -> F64:
         """How close each arc passes the carrot (base frame), over the arc length reaching it."""
