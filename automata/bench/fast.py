@@ -462,7 +462,7 @@ def run_collection(
         queue_size=_RECORD_QUEUE,
         flush_interval=_RECORD_FLUSH_S,
     )
-    writer = open_recorder(cfg, "collect", settings)
+    writer = open_recorder(cfg, "collect", settings, route)
     assembly = Assembly(step_fn, writer, settings.topics)
     h = schedule.physics_ns / 1e9
     end = minutes * 60.0

@@ -20,17 +20,26 @@ from io import BytesIO
 from pathlib import Path
 from typing import IO, Any, Final, Literal
 
+import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, McapRecord, Message, Metadata
+from mcap.records import Channel, Chunk, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
+from automata.record.codec import LaserScanDecoder, decode, decode_geometry, decode_scan_v1
 from automata.record.codec import Message as Payload
-from automata.record.codec import decode
 from automata.record.errors import DecodeError, RecordReadError
-from automata.record.schema import META_CONFIG, META_RECORDING, TOPICS
+from automata.record.schema import (
+    CHANNELS,
+    DATA_TOPICS,
+    META_CONFIG,
+    META_RECORDING,
+    SCAN_V1_SCHEMA,
+    TOPIC_SCAN,
+    TOPIC_SCAN_GEOMETRY,
+)
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +120,8 @@ def _records(f: IO[bytes], report: FileReport) -> Iterator[McapRecord]:
                 yield from _chunk_records(Chunk.read(stream))
             elif opcode == Opcode.CHANNEL:
                 yield Channel.read(stream)
+            elif opcode == Opcode.SCHEMA:
+                yield Schema.read(stream)
             elif opcode == Opcode.MESSAGE:
                 yield Message.read(stream, length)
             elif opcode == Opcode.METADATA:
@@ -157,6 +168,8 @@ def _chunk_records(chunk: Chunk) -> Iterator[McapRecord]:
             )
         elif opcode == Opcode.CHANNEL:
             yield Channel.read(ReadDataStream(BytesIO(data[body:pos])))
+        elif opcode == Opcode.SCHEMA:
+            yield Schema.read(ReadDataStream(BytesIO(data[body:pos])))
 
 
 def _unflatten(flat: dict[str, str]) -> dict[str, Any]:
@@ -235,10 +248,11 @@ class RecordingReader:
             raise ValueError(f"order: 'log_time' or 'written', got {order!r}")
         self.order = order
         self.paths = [Path(p) for p in paths]
-        unknown = set(topics or ()) - set(TOPICS)
+        unknown = set(topics or ()) - DATA_TOPICS
         if unknown:
-            raise ValueError(f"unknown topics {sorted(unknown)} (known: {', '.join(TOPICS)})")
-        self.topics = frozenset(topics) if topics is not None else frozenset(TOPICS)
+            known = ", ".join(sorted(DATA_TOPICS))
+            raise ValueError(f"unknown topics {sorted(unknown)} (known: {known})")
+        self.topics = frozenset(topics) if topics is not None else DATA_TOPICS
         self.reports: dict[Path, FileReport] = {p: FileReport(p) for p in self.paths}
 
     def __iter__(self) -> Iterator[Record]:
@@ -252,38 +266,50 @@ class RecordingReader:
     def _read_file(self, path: Path) -> Iterator[Record]:
         report = self.reports[path]
         with _open(path) as f:
-            channels: dict[int, str | None] = {}
+            schemas: dict[int, Schema] = {}
+            channels: dict[int, _Channel] = {}
+            scans = _Scans()
             pending: list[tuple[int, int, Record]] = []
             last_out: int | None = None
             seq = 0
             for rec in _records(f, report):
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                    continue
                 if isinstance(rec, Channel):
-                    channels[rec.id] = rec.topic if rec.topic in TOPICS else None
+                    reading = _channel(rec, schemas.get(rec.schema_id), scans)
+                    if reading is not None:
+                        channels[rec.id] = reading
                     continue
                 if not isinstance(rec, Message):
                     continue
-                topic = channels.get(rec.channel_id)
-                if topic is None:
+                channel = channels.get(rec.channel_id)
+                if channel is None:
                     report.unknown_topic += 1
                     continue
-                if topic not in self.topics:
+                # The geometry is read whenever the scans are.
+                wanted = channel.topic if channel.kind != "geometry" else TOPIC_SCAN
+                if channel.kind == "drawn" or wanted not in self.topics:
                     continue
                 written = self.order == "written"
                 if not written and last_out is not None and rec.log_time < last_out:
                     report.late += 1
                     continue
                 try:
-                    payload = decode(topic, rec.data)
+                    payload = channel.decode(rec)
                 except DecodeError as e:
                     report.undecodable += 1
                     if report.undecodable == 1:
                         log.warning("%s: undecodable record (further ones counted): %s", path, e)
                     continue
+                if payload is None:  # the scans' geometry: applied, not yielded
+                    continue
+                record = Record(channel.topic, rec.log_time, payload)
                 if written:
                     report.messages += 1
-                    yield Record(topic, rec.log_time, payload)
+                    yield record
                     continue
-                heapq.heappush(pending, (rec.log_time, seq, Record(topic, rec.log_time, payload)))
+                heapq.heappush(pending, (rec.log_time, seq, record))
                 seq += 1
                 horizon = rec.log_time - REORDER_WINDOW_NS
                 while pending and pending[0][0] <= horizon:
@@ -297,6 +323,57 @@ class RecordingReader:
             log.info("%s: %s; %d records recovered", path, report.stop, report.messages)
         if report.late:
             log.warning("%s: %d records out of order by > 1 s were dropped", path, report.late)
+
+
+@dataclass(slots=True)
+class _Scans:
+    """A file's scans: the exact angle table its ``/scan/geometry`` last gave."""
+
+    geometry: np.ndarray[Any, np.dtype[np.float32]] | None = None
+
+
+@dataclass(slots=True)
+class _Channel:
+    """How one channel of a file is read: its topic and what its records become."""
+
+    topic: str
+    kind: Literal["json", "scan_v1", "laserscan", "geometry", "drawn"]
+    scans: _Scans
+    laserscan: LaserScanDecoder | None = None
+
+    def decode(self, rec: Message) -> Payload | None:
+        if self.kind == "json":
+            return decode(self.topic, rec.data)
+        if self.kind == "scan_v1":
+            return decode_scan_v1(rec.data)
+        if self.kind == "geometry":
+            self.scans.geometry = decode_geometry(rec.data)
+            return None
+        if self.laserscan is None:
+            raise DecodeError(f"{self.topic}: no decoder for this channel")
+        return self.laserscan.decode(rec.data, rec.log_time, rec.publish_time, self.scans.geometry)
+
+
+def _channel(channel: Channel, schema: Schema | None, scans: _Scans) -> _Channel | None:
+    """How to read ``channel`` (None: a topic this version does not know)."""
+    topic = channel.topic
+    name = "" if schema is None else schema.name
+    if topic == TOPIC_SCAN_GEOMETRY:
+        return _Channel(topic, "geometry", scans)
+    if topic == TOPIC_SCAN and name == SCAN_V1_SCHEMA:
+        return _Channel(topic, "scan_v1", scans)
+    if topic == TOPIC_SCAN and schema is not None and schema.encoding == "protobuf":
+        try:
+            decoder = LaserScanDecoder(name, schema.data)
+        except DecodeError as e:
+            log.warning("%s: scans not readable: %s", topic, e)
+            return None
+        return _Channel(topic, "laserscan", scans, decoder)
+    if topic in DATA_TOPICS and channel.message_encoding == "json":
+        return _Channel(topic, "json", scans)
+    if topic in CHANNELS:
+        return _Channel(topic, "drawn", scans)
+    return None
 
 
 def read_records(

@@ -1,25 +1,43 @@
-"""The recording schema: topics, their JSON schemas and the per-file metadata names.
+"""The recording schema: topics, their channels' schemas and the per-file metadata names.
 
-One MCAP file per rotation, every channel JSON-encoded with a JSON Schema so that Foxglove
-opens it without plugins. Log time and publish time of a message are the host monotonic time
-(ns) the caller passed to ``put``; the ``automata.recording`` metadata holds the offset to UNIX
-time. Non-finite floats, which JSON cannot carry, are written as ``null`` and read back as NaN
-(the sign of an infinity is not kept).
+One MCAP file per rotation, opened by Foxglove without plugins. What the car measured and
+decided is on JSON channels with a JSON Schema (``automata.*``); what Foxglove's 3D panel draws
+is in its well-known schemas, protobuf-encoded by the foxglove SDK (``foxglove.*``, built in
+``wellknown``): the scan, the pose as the map -> base_link transform and as a pose, the laser's
+mount, the car's body, the route, and each step's carrot and arcs.
 
-Scans are compact and lossless: ``ranges_f32le`` and ``angles_f32le`` are the base64 of the
-float32 little-endian arrays (NaN preserved). That costs one C call on the car rather than a
-Python loop over 1081 ranges, and the repeated angle array compresses away inside a zstd chunk.
+Times: log time and message timestamps are the host time (ns) the caller passed to ``put``
+(monotonic on the car, virtual in the bench); the ``automata.recording`` metadata holds the
+offset to UNIX time. The publish time is the log time except on ``/scan``, where it is the
+sensor's own stamp (``t_sensor_ms`` as ns, the LiDAR's clock): a LaserScan has no field for it.
+Non-finite floats, which JSON cannot carry, are written as ``null`` and read back as NaN (the
+sign of an infinity is not kept).
+
+Scans are lossless. The LaserScan carries the ranges (float32 made float64, NaN kept) and only
+the first and last angle; the exact float32 angle table is on ``/scan/geometry``, written
+before the first scan of each file and again whenever the sensor's geometry changes.
+
+Schema versions, in the ``automata.recording`` metadata: "1" wrote ``/scan`` as the JSON
+``automata.Scan`` and no drawing channels; "2" is this. The reader tells a channel by its schema
+name, so it reads both.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, Literal
 
+from foxglove import messages as fm
+
+from automata.control.step import StepResult
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
+from automata.planning.route import Route
+from automata.record.wellknown import CarBody, Drawn
 
-RECORD_SCHEMA_VERSION: Final = "1"
+RECORD_SCHEMA_VERSION: Final = "2"
 
+# The data: what callers put and the reader yields.
 TOPIC_IMU: Final = "/imu"
 TOPIC_SCAN: Final = "/scan"
 TOPIC_POSE: Final = "/pose"
@@ -29,6 +47,18 @@ TOPIC_COMMAND_BASELINE: Final = "/command/baseline"
 TOPIC_COMMAND_FINAL: Final = "/command/final"
 TOPIC_SUPERVISOR: Final = "/supervisor"
 TOPIC_COLLECT: Final = "/collect"  # the collector's status (random / route drive)
+# The scan's exact angles, on change (the recorder writes it; the reader applies it).
+TOPIC_SCAN_GEOMETRY: Final = "/scan/geometry"
+# What Foxglove draws. /tf and /pose/map come from each /pose; the rest are put.
+TOPIC_TF: Final = "/tf"
+TOPIC_POSE_MAP: Final = "/pose/map"
+TOPIC_TF_STATIC: Final = "/tf_static"  # base_link -> laser
+TOPIC_SCENE_CAR: Final = "/scene/car"
+TOPIC_SCENE_ROUTE: Final = "/scene/route"
+TOPIC_SCENE_PLAN: Final = "/scene/plan"  # every control step: carrot, u_B's arc, the final arc
+
+# The v1 scan's schema name: the reader still decodes it.
+SCAN_V1_SCHEMA: Final = "automata.Scan"
 
 # Names of the MCAP metadata records written at the start of every file.
 META_RECORDING: Final = "automata.recording"  # schema version, session, file index, clocks
@@ -50,13 +80,79 @@ def _object(name: str, properties: dict[str, Any], required: tuple[str, ...]) ->
 
 
 @dataclass(frozen=True, slots=True)
-class TopicSpec:
-    """One channel: its topic, schema name, JSON Schema and the Python type it carries."""
+class ChannelSpec:
+    """One MCAP channel: its topic, schema and encodings."""
 
     topic: str
     schema_name: str
-    json_schema: dict[str, Any]
+    schema_encoding: Literal["jsonschema", "protobuf"]
+    schema_data: bytes
+    message_encoding: Literal["json", "protobuf"]
+
+    @property
+    def json_schema(self) -> dict[str, Any]:
+        """The JSON Schema of a JSON channel ({} for a protobuf one)."""
+        if self.schema_encoding != "jsonschema":
+            return {}
+        schema: dict[str, Any] = json.loads(self.schema_data)
+        return schema
+
+
+@dataclass(frozen=True, slots=True)
+class TopicSpec:
+    """A topic callers put: the type it takes, its channel, and the channels drawn from it.
+
+    ``readable``: the reader yields its records (the data); the drawing topics it skips.
+    """
+
+    topic: str
     message_type: type
+    channel: ChannelSpec
+    views: tuple[str, ...] = ()
+    readable: bool = True
+
+    @property
+    def schema_name(self) -> str:
+        return self.channel.schema_name
+
+
+def _json_channel(topic: str, schema: dict[str, Any]) -> ChannelSpec:
+    return ChannelSpec(
+        topic, str(schema["title"]), "jsonschema", json.dumps(schema).encode(), "json"
+    )
+
+
+def _foxglove_channel(topic: str, message: type[Drawn]) -> ChannelSpec:
+    schema = message.get_schema()
+    encoding = schema.encoding
+    if encoding != "protobuf":  # the SDK's own choice; the reader decodes protobuf only
+        raise RuntimeError(f"foxglove SDK: {schema.name} has schema encoding {encoding!r}")
+    return ChannelSpec(topic, schema.name, "protobuf", bytes(schema.data), "protobuf")
+
+
+def _json(topic: str, schema: dict[str, Any], tp: type, views: tuple[str, ...] = ()) -> TopicSpec:
+    return TopicSpec(topic, tp, _json_channel(topic, schema), views)
+
+
+def _drawn(topic: str, message: type[Drawn], tp: type) -> TopicSpec:
+    return TopicSpec(topic, tp, _foxglove_channel(topic, message), readable=False)
+
+
+_SCAN_GEOMETRY_SCHEMA: Final = _object(
+    "automata.ScanGeometry",
+    {"count": _INT, "angles_f32le": {"type": "string", "contentEncoding": "base64"}},
+    ("count", "angles_f32le"),
+)
+
+# Channels drawn from another topic's message: no one puts them.
+VIEW_CHANNELS: Final[dict[str, ChannelSpec]] = {
+    c.topic: c
+    for c in (
+        _foxglove_channel(TOPIC_TF, fm.FrameTransform),
+        _foxglove_channel(TOPIC_POSE_MAP, fm.PoseInFrame),
+    )
+}
+SCAN_GEOMETRY: Final = _json_channel(TOPIC_SCAN_GEOMETRY, _SCAN_GEOMETRY_SCHEMA)
 
 
 _COMMAND_SCHEMA: Final = _object(
@@ -68,9 +164,8 @@ _COMMAND_SCHEMA: Final = _object(
 TOPICS: Final[dict[str, TopicSpec]] = {
     spec.topic: spec
     for spec in (
-        TopicSpec(
+        _json(
             TOPIC_IMU,
-            "automata.ImuSample",
             _object(
                 "automata.ImuSample",
                 {
@@ -83,25 +178,9 @@ TOPICS: Final[dict[str, TopicSpec]] = {
             ),
             ImuSample,
         ),
-        TopicSpec(
-            TOPIC_SCAN,
-            "automata.Scan",
-            _object(
-                "automata.Scan",
-                {
-                    "t_host_ns": _INT,
-                    "t_sensor_ms": _INT,
-                    "count": _INT,
-                    "ranges_f32le": {"type": "string", "contentEncoding": "base64"},
-                    "angles_f32le": {"type": "string", "contentEncoding": "base64"},
-                },
-                ("t_host_ns", "t_sensor_ms", "count", "ranges_f32le", "angles_f32le"),
-            ),
-            Scan,
-        ),
-        TopicSpec(
+        TopicSpec(TOPIC_SCAN, Scan, _foxglove_channel(TOPIC_SCAN, fm.LaserScan)),
+        _json(
             TOPIC_POSE,
-            "automata.Pose",
             _object(
                 "automata.Pose",
                 {
@@ -116,10 +195,10 @@ TOPICS: Final[dict[str, TopicSpec]] = {
                 ("t_host_ns", "stamp", "x", "y", "theta", "map_name", "seq"),
             ),
             Pose,
+            (TOPIC_TF, TOPIC_POSE_MAP),
         ),
-        TopicSpec(
+        _json(
             TOPIC_ODOM,
-            "automata.Odometry",
             _object(
                 "automata.Odometry",
                 {
@@ -137,9 +216,8 @@ TOPICS: Final[dict[str, TopicSpec]] = {
             ),
             Odometry,
         ),
-        TopicSpec(
+        _json(
             TOPIC_JOYSTICK,
-            "automata.JoystickState",
             _object(
                 "automata.JoystickState",
                 {
@@ -158,11 +236,10 @@ TOPICS: Final[dict[str, TopicSpec]] = {
             ),
             JoystickState,
         ),
-        TopicSpec(TOPIC_COMMAND_BASELINE, "automata.Command", _COMMAND_SCHEMA, Command),
-        TopicSpec(TOPIC_COMMAND_FINAL, "automata.Command", _COMMAND_SCHEMA, Command),
-        TopicSpec(
+        _json(TOPIC_COMMAND_BASELINE, _COMMAND_SCHEMA, Command),
+        _json(TOPIC_COMMAND_FINAL, _COMMAND_SCHEMA, Command),
+        _json(
             TOPIC_SUPERVISOR,
-            "automata.SupervisorState",
             {
                 "$schema": "https://json-schema.org/draft/2020-12/schema",
                 "title": "automata.SupervisorState",
@@ -171,9 +248,8 @@ TOPICS: Final[dict[str, TopicSpec]] = {
             },
             dict,
         ),
-        TopicSpec(
+        _json(
             TOPIC_COLLECT,
-            "automata.CollectState",
             {
                 "$schema": "https://json-schema.org/draft/2020-12/schema",
                 "title": "automata.CollectState",
@@ -183,5 +259,18 @@ TOPICS: Final[dict[str, TopicSpec]] = {
             },
             dict,
         ),
+        _drawn(TOPIC_TF_STATIC, fm.FrameTransform, CarBody),
+        _drawn(TOPIC_SCENE_CAR, fm.SceneUpdate, CarBody),
+        _drawn(TOPIC_SCENE_ROUTE, fm.SceneUpdate, Route),
+        _drawn(TOPIC_SCENE_PLAN, fm.SceneUpdate, StepResult),
     )
 }
+
+# Every channel of a file, registered when it opens (a channel costs nothing until used).
+CHANNELS: Final[dict[str, ChannelSpec]] = (
+    {t.channel.topic: t.channel for t in TOPICS.values()}
+    | VIEW_CHANNELS
+    | {SCAN_GEOMETRY.topic: SCAN_GEOMETRY}
+)
+# What the reader yields.
+DATA_TOPICS: Final = frozenset(t.topic for t in TOPICS.values() if t.readable)

@@ -1,18 +1,28 @@
-"""What the recording keeps of one control step: u_B, the final command, the supervisor, and
-in collect mode the collector's status."""
+"""What the recording keeps of one control step: u_B, the final command, the supervisor, in
+collect mode the collector's status, and the plan as Foxglove draws it."""
 
 from __future__ import annotations
+
+from typing import Protocol
 
 from automata.control.collect_status import CollectResult
 from automata.control.step import StepResult
 from automata.record import schema
-from automata.record.writer import RecordingWriter
+from automata.record.codec import Message
 
 
-def record_step(writer: RecordingWriter, result: StepResult, now_ns: int) -> None:
-    """Enqueue the step's records (never blocks): the runtime and the bench's collection."""
+class Sink(Protocol):
+    """Where records go: the recorder, the live view. ``put`` never blocks."""
+
+    def put(self, topic: str, t_ns: int, message: Message) -> bool:
+        """Take one record; False if it was dropped."""
+
+
+def record_step(writer: Sink, result: StepResult, now_ns: int) -> None:
+    """Put the step's records (never blocks): the runtime and the bench's collection."""
     if result.decision is not None:
         writer.put(schema.TOPIC_COMMAND_BASELINE, now_ns, result.decision.command)
+        writer.put(schema.TOPIC_SCENE_PLAN, now_ns, result)
     final = result.final
     writer.put(schema.TOPIC_COMMAND_FINAL, now_ns, final.command)
     writer.put(

@@ -23,18 +23,27 @@ import threading
 import time
 import uuid
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import IO, Any, Final, TypeAlias, cast
 
+import numpy as np
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
-from automata.record.codec import Message, encode
+from automata.messages import Scan
+from automata.record.codec import Message, encode, encode_geometry, encode_view
 from automata.record.errors import MessageTypeError, RecordWriteError, UnknownTopicError
-from automata.record.schema import META_CONFIG, META_RECORDING, RECORD_SCHEMA_VERSION, TOPICS
+from automata.record.schema import (
+    CHANNELS,
+    META_CONFIG,
+    META_RECORDING,
+    RECORD_SCHEMA_VERSION,
+    TOPIC_SCAN_GEOMETRY,
+    TOPICS,
+)
 
 log = logging.getLogger(__name__)
 
@@ -137,6 +146,7 @@ class RecordingWriter:
         queue_size: int = QUEUE_SIZE,
         flush_interval: float = FLUSH_INTERVAL_S,
         fsync_interval: float = FSYNC_INTERVAL_S,
+        statics: Sequence[tuple[str, Message]] = (),
     ) -> None:
         if not hasattr(McapWriter, "flush"):  # closes the open chunk: mcap >= 1.6
             raise RecordWriteError("the recorder needs mcap >= 1.6 (Writer.flush)")
@@ -148,6 +158,12 @@ class RecordingWriter:
         self.session = uuid.uuid4().hex
         self._prefix = prefix
         self._config = flatten_config(config or {})
+        # What holds for the whole recording (the laser mount, the car, the route): at the
+        # top of every file, so that each file alone shows them.
+        self._statics = tuple(statics)
+        for topic, _ in self._statics:
+            if topic not in TOPICS:
+                raise UnknownTopicError(f"{topic!r} is not a recording topic")
         self._rotate_bytes = rotate_bytes
         self._rotate_ns = int(rotate_seconds * 1e9)
         self._flush_interval = flush_interval
@@ -172,6 +188,7 @@ class RecordingWriter:
         self._file: _CountedFile | None = None
         self._mcap: McapWriter | None = None
         self._channels: dict[str, int] = {}
+        self._geometry: np.ndarray | None = None  # the angle table the open file has
         self._file_start_ns: int | None = None
         self._max_written_ns: int | None = None
         self._pending_bytes = 0  # payload bytes in the open chunk
@@ -295,7 +312,8 @@ class RecordingWriter:
     def _write(self, item: _Item) -> None:
         topic, t_ns, message = item
         try:
-            data = encode(topic, message)
+            data = encode(topic, message, t_ns)
+            views = [(v, encode_view(v, message, t_ns)) for v in TOPICS[topic].views]
         except MessageTypeError as e:
             self._invalid += 1
             if self._invalid == 1:
@@ -304,16 +322,39 @@ class RecordingWriter:
         if self._needs_rotation(t_ns):
             self._finish_file()
             self._open_next()
-        mcap = self._mcap
-        if mcap is None:
-            raise RecordWriteError("no recording file is open")
         if self._file_start_ns is None:
             self._file_start_ns = t_ns
-        mcap.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns)
-        self._pending_bytes += len(data)
+            for static_topic, static in self._statics:
+                self._add(static_topic, t_ns, encode(static_topic, static, t_ns))
+        publish_ns = t_ns
+        if isinstance(message, Scan):
+            self._note_geometry(message, t_ns)
+            publish_ns = max(0, message.t_sensor_ms * 1_000_000)  # the sensor's stamp
+        self._add(topic, t_ns, data, publish_ns)
+        for view, view_data in views:
+            self._add(view, t_ns, view_data)
         self._written += 1
         if self._max_written_ns is None or t_ns > self._max_written_ns:
             self._max_written_ns = t_ns
+
+    def _note_geometry(self, scan: Scan, t_ns: int) -> None:
+        """The scan's angle table, before the scan, if the open file does not have it yet."""
+        angles = scan.angles
+        if self._geometry is angles:  # the driver shares one table per sensor session
+            return
+        if self._geometry is None or not np.array_equal(self._geometry, angles):
+            self._add(TOPIC_SCAN_GEOMETRY, t_ns, encode_geometry(angles))
+        self._geometry = angles
+
+    def _add(self, channel: str, t_ns: int, data: bytes | None, publish_ns: int = -1) -> None:
+        if data is None:  # nothing to draw
+            return
+        mcap = self._mcap
+        if mcap is None:
+            raise RecordWriteError("no recording file is open")
+        publish = t_ns if publish_ns < 0 else publish_ns
+        mcap.add_message(self._channels[channel], log_time=t_ns, data=data, publish_time=publish)
+        self._pending_bytes += len(data)
 
     def _needs_rotation(self, t_ns: int) -> bool:
         if self._file is None or self._file_start_ns is None:
@@ -364,16 +405,15 @@ class RecordingWriter:
             )
             w.add_metadata(META_CONFIG, self._config)
             channels = {}
-            schemas: dict[str, int] = {}
-            for topic, spec in TOPICS.items():
-                if spec.schema_name not in schemas:
-                    schemas[spec.schema_name] = w.register_schema(
-                        name=spec.schema_name,
-                        encoding="jsonschema",
-                        data=json.dumps(spec.json_schema).encode(),
+            schemas: dict[tuple[str, str], int] = {}
+            for topic, spec in CHANNELS.items():
+                key = (spec.schema_name, spec.schema_encoding)
+                if key not in schemas:
+                    schemas[key] = w.register_schema(
+                        name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data
                     )
                 channels[topic] = w.register_channel(
-                    topic=topic, message_encoding="json", schema_id=schemas[spec.schema_name]
+                    topic=topic, message_encoding=spec.message_encoding, schema_id=schemas[key]
                 )
             f.flush()
         except BaseException:
@@ -381,6 +421,7 @@ class RecordingWriter:
             raise
         self._file, self._mcap, self._channels = f, w, channels
         self._file_start_ns = None
+        self._geometry = None
         self._pending_bytes, self._last_size = 0, f.tell()
         self.files.append(path)
 

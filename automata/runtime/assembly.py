@@ -25,9 +25,11 @@ from automata.control.step import ControlStep, StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.drivers.car_devices import CarDevices
 from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan
-from automata.planning.route import Route
+from automata.planning.route import Route, load_route
 from automata.record import schema
+from automata.record.codec import Message
 from automata.record.steps import record_step
+from automata.record.wellknown import CarBody
 from automata.record.writer import FLUSH_INTERVAL_S, QUEUE_SIZE, RecordingWriter
 from automata.runtime.scan_share import ScanRepublisher
 
@@ -135,8 +137,23 @@ def control_step(
     return CollectStep(cfg, seed, route)
 
 
-def open_recorder(cfg: Config, mode: Mode, settings: RecorderSettings) -> RecordingWriter:
-    """The recorder of ``record.directory``, its files starting with the config and the mode."""
+def drawn_statics(cfg: Config, route: Route | None) -> list[tuple[str, Message]]:
+    """What Foxglove draws at all times: the laser's mount, the car's body, the route."""
+    body = CarBody.of(cfg)
+    statics: list[tuple[str, Message]] = [
+        (schema.TOPIC_TF_STATIC, body),
+        (schema.TOPIC_SCENE_CAR, body),
+    ]
+    if route is not None:
+        statics.append((schema.TOPIC_SCENE_ROUTE, route))
+    return statics
+
+
+def open_recorder(
+    cfg: Config, mode: Mode, settings: RecorderSettings, route: Route | None = None
+) -> RecordingWriter:
+    """The recorder of ``record.directory``, its files starting with the config and the mode,
+    and what is drawn at all times (the car, its laser, ``route``)."""
     rec = cfg.record
     return RecordingWriter(
         rec.directory,
@@ -148,6 +165,7 @@ def open_recorder(cfg: Config, mode: Mode, settings: RecorderSettings) -> Record
         else settings.rotate_seconds,
         queue_size=settings.queue_size,
         flush_interval=settings.flush_interval,
+        statics=drawn_statics(cfg, route),
     )
 
 
@@ -161,10 +179,12 @@ def assemble(
 ) -> Assembly:
     """The step of ``mode`` and, with ``recording``, its recorder (opened last: nothing to
     close if the step cannot be built)."""
+    if route is None and cfg.route.file is not None:
+        route = load_route(cfg.route.file)  # once: the step follows it, the recording draws it
     step_fn = control_step(cfg, mode, seed=seed, route=route)
     if recording is None:
         return Assembly(step_fn, None)
-    return Assembly(step_fn, open_recorder(cfg, mode, recording), recording.topics)
+    return Assembly(step_fn, open_recorder(cfg, mode, recording, route), recording.topics)
 
 
 def collect_seed(cfg: Config, seed: int | None) -> int:

@@ -1,4 +1,5 @@
-"""Every topic's message survives encode -> decode; the JSON is strict and schema-shaped."""
+"""Every topic's message survives encode -> decode; the JSON is strict and schema-shaped; the
+scan survives its Foxglove LaserScan and its geometry record, and a version-1 scan still reads."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose,
 from automata.record import codec
 from automata.record.errors import DecodeError, MessageTypeError, UnknownTopicError
 from automata.record.schema import TOPICS
+from firmware_protocol.scip import UST_10LX
 
 
 def _strict(data: bytes) -> object:
@@ -48,29 +50,66 @@ SAMPLES = {
 def test_round_trip(topic: str) -> None:
     msg = SAMPLES[topic]
     data = codec.encode(topic, msg)
+    assert data is not None
     obj = _strict(data)
     assert isinstance(obj, dict)
-    for key in TOPICS[topic].json_schema.get("required", []):
+    for key in TOPICS[topic].channel.json_schema.get("required", []):
         assert key in obj
     assert codec.decode(topic, data) == msg
 
 
-def test_every_topic_is_covered() -> None:
-    assert set(SAMPLES) | {"/scan"} == set(TOPICS)
+def test_every_data_topic_is_covered() -> None:
+    readable = {t for t, spec in TOPICS.items() if spec.readable}
+    assert set(SAMPLES) | {"/scan"} == readable
+
+
+def _ust10lx_angles() -> np.ndarray:
+    p = UST_10LX
+    return p.angles(p.amin, p.amax, 1).astype(np.float32)
 
 
 def test_scan_round_trip_is_lossless_with_nan() -> None:
-    ranges = np.array([1.234567, np.nan, 0.02, 10.5], dtype=np.float32)
-    angles = np.linspace(-2.35, 2.35, 4).astype(np.float32)
-    data = codec.encode("/scan", Scan(3, 99, ranges, angles))
-    _strict(data)
-    back = codec.decode("/scan", data)
-    assert isinstance(back, Scan)
+    angles = _ust10lx_angles()
+    ranges = np.linspace(0.02, 29.9, angles.size).astype(np.float32)
+    ranges[[0, 7, 1080]] = np.nan
+    data = codec.encode("/scan", Scan(3, 99, ranges, angles), 3)
+    assert data is not None
+    decoder = codec.LaserScanDecoder("foxglove.LaserScan", TOPICS["/scan"].channel.schema_data)
+    geometry = codec.decode_geometry(codec.encode_geometry(angles))
+    back = decoder.decode(data, 3, 99_000_000, geometry)
     assert back.t_host_ns == 3
     assert back.t_sensor_ms == 99
     np.testing.assert_array_equal(back.ranges_m, ranges)  # NaN == NaN here
     np.testing.assert_array_equal(back.angles, angles)
     assert back.ranges_m.dtype == np.float32
+    assert back.angles.dtype == np.float32
+
+
+def test_scan_without_geometry_spreads_its_angles_evenly() -> None:
+    # A LaserScan from elsewhere: the angles Foxglove would draw (not the exact table: the
+    # sensor's float32 angles are not an even float64 spread, which is why the geometry exists).
+    angles = _ust10lx_angles()
+    data = codec.encode("/scan", Scan(3, 99, np.ones(angles.size, np.float32), angles), 3)
+    assert data is not None
+    decoder = codec.LaserScanDecoder("foxglove.LaserScan", TOPICS["/scan"].channel.schema_data)
+    back = decoder.decode(data, 3, 0)
+    assert back.angles[0] == angles[0]
+    assert back.angles[-1] == angles[-1]
+    np.testing.assert_allclose(back.angles, angles, atol=1e-6)
+
+
+def test_version_1_scan_still_decodes() -> None:
+    ranges = np.array([1.5, np.nan], dtype=np.float32)
+    raw = {
+        "t_host_ns": 3,
+        "t_sensor_ms": 99,
+        "count": 2,
+        "ranges_f32le": codec._f32_b64(ranges),
+        "angles_f32le": codec._f32_b64(np.array([-0.5, 0.5], dtype=np.float32)),
+    }
+    back = codec.decode_scan_v1(json.dumps(raw).encode())
+    assert (back.t_host_ns, back.t_sensor_ms) == (3, 99)
+    np.testing.assert_array_equal(back.ranges_m, ranges)
 
 
 def test_non_finite_become_null_and_read_back_as_nan() -> None:
@@ -112,10 +151,14 @@ def test_wrong_type_and_unknown_topic_are_typed_errors() -> None:
     with pytest.raises(DecodeError, match="does not match"):
         codec.decode("/imu", b'{"t_host_ns": 1}')
     with pytest.raises(DecodeError, match="scan array"):
-        codec.decode(
-            "/scan",
+        codec.decode_scan_v1(
             b'{"t_host_ns":1,"t_sensor_ms":1,"count":3,"ranges_f32le":"AAAAAA==","angles_f32le":""}',
         )
+    decoder = codec.LaserScanDecoder("foxglove.LaserScan", TOPICS["/scan"].channel.schema_data)
+    with pytest.raises(DecodeError, match="not a LaserScan"):
+        decoder.decode(b"\xff\xff\xff", 1, 1)
+    with pytest.raises(DecodeError, match="schema"):
+        codec.LaserScanDecoder("foxglove.LaserScan", b"not a descriptor set")
 
 
 @pytest.mark.parametrize("topic", sorted(SAMPLES))
@@ -127,3 +170,12 @@ def test_encoder_bytes_are_json_dumps(topic: str) -> None:
         msg = ImuSample(5, None, (math.nan, -0.0, 1e300), (math.inf, 2.5e-308, -1.0))
     expected = json.dumps(codec.to_json_obj(topic, msg), separators=(",", ":"), allow_nan=False)
     assert codec.encode(topic, msg) == expected.encode()
+
+
+def test_drawn_topics_encode_or_say_nothing_to_draw() -> None:
+    # A pose that is not finite draws no transform; the pose itself is still recorded.
+    pose = Pose(11, 1.7e9, math.nan, -2.0, 0.5)
+    assert codec.encode_view("/tf", pose, 11) is None
+    assert codec.encode_view("/pose/map", pose, 11) is None
+    assert codec.encode("/pose", pose) is not None
+    assert codec.encode_view("/tf", SAMPLES["/pose"], 11)  # type: ignore[arg-type]

@@ -17,7 +17,7 @@ from automata.record import writer as writer_mod
 from automata.record.codec import Message
 from automata.record.errors import RecordReadError, RecordWriteError, UnknownTopicError
 from automata.record.reader import RecordingReader, read_info, read_records, sessions
-from automata.record.schema import TOPICS
+from automata.record.schema import CHANNELS
 from automata.record.writer import RecordingWriter
 
 MS = 1_000_000
@@ -79,7 +79,7 @@ def test_topic_filter_and_metadata(tmp_path: Path) -> None:
     assert info.unix_minus_monotonic_ns is not None
 
 
-def test_file_is_valid_indexed_mcap_with_json_schemas(tmp_path: Path) -> None:
+def test_file_is_valid_indexed_mcap_with_its_schemas(tmp_path: Path) -> None:
     items = _drive(200)
     w = _write(tmp_path, items)
     with open(w.files[0], "rb") as f:
@@ -87,13 +87,17 @@ def test_file_is_valid_indexed_mcap_with_json_schemas(tmp_path: Path) -> None:
         summary = mr.get_summary()
         assert summary is not None
         assert summary.statistics is not None
-        assert summary.statistics.message_count == len(items)
-        assert {c.topic for c in summary.channels.values()} == set(TOPICS)
+        assert summary.statistics.message_count == len(items)  # nothing here is drawn
+        assert {c.topic for c in summary.channels.values()} == set(CHANNELS)
         for c in summary.channels.values():
-            assert c.message_encoding == "json"
+            spec = CHANNELS[c.topic]
             schema = summary.schemas[c.schema_id]
-            assert schema.encoding == "jsonschema"
-            assert json.loads(schema.data)["type"] == "object"
+            assert (c.message_encoding, schema.encoding) == (
+                spec.message_encoding,
+                spec.schema_encoding,
+            )
+            if schema.encoding == "jsonschema":
+                assert json.loads(schema.data)["type"] == "object"
         n = sum(1 for _ in mr.iter_messages(log_time_order=True))
     assert n == len(items)
 
@@ -134,9 +138,9 @@ def test_put_never_blocks_and_counts_drops(tmp_path: Path, monkeypatch: pytest.M
     release = threading.Event()
     real_encode = codec.encode
 
-    def stalled_encode(topic: str, message: Message) -> bytes:
+    def stalled_encode(topic: str, message: Message, t_ns: int) -> bytes | None:
         release.wait(30)  # the disk (here: the encoder) stalls until the test lets it go
-        return real_encode(topic, message)
+        return real_encode(topic, message, t_ns)
 
     monkeypatch.setattr("automata.record.writer.encode", stalled_encode)
     w = RecordingWriter(tmp_path, queue_size=8)
