@@ -27,6 +27,7 @@ from automata.record import schema
 from automata.record.reader import RecordingReader, read_info
 from automata.record.steps import record_step
 from automata.record.writer import RecordingWriter
+from automata.runtime.assembly import drawn_statics
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 LEARNED = MODELS / "backyard_learned.onnx"
@@ -63,7 +64,8 @@ def record_drive(
         car_config=cfg.car,
         config=sim_cfg,
     )
-    controller = Controller.from_config(cfg, route_for(setup.route_file))
+    route = route_for(setup.route_file)
+    controller = Controller.from_config(cfg, route)
     schedule = Schedule.of(cfg, sim_cfg)
     h = schedule.physics_ns / 1e9
     writer = RecordingWriter(
@@ -71,6 +73,7 @@ def record_drive(
         config=config_mod.to_dict(cfg) | {"mode": mode},
         queue_size=QUEUE,
         rotate_seconds=rotate_seconds,
+        statics=drawn_statics(cfg, route),
     )
     imu: ImuSample | None = None
     pose: Pose | None = None
