@@ -16,7 +16,6 @@ import math
 from dataclasses import dataclass
 from typing import Final, TypeAlias
 
-import numpy as np
 from foxglove import messages as fm
 
 from automata.config import Config
@@ -35,8 +34,9 @@ ENTITY_ROUTE: Final = "route"
 ENTITY_CAR: Final = "car"
 ENTITY_PLAN: Final = "plan"
 
-# Points drawn along an arc: enough for a smooth curve at the planner's 3-4 m horizon.
-_ARC_POINTS: Final = 24
+# Points drawn along an arc: a smooth curve at the planner's 3-4 m horizon (each point costs
+# the recorder ~0.4 us to build, 40 times a second).
+_ARC_POINTS: Final = 16
 _CAR_HEIGHT_M: Final = 0.15  # drawn only: the body as a box this tall
 _ORIGIN: Final = fm.Timestamp(sec=0, nsec=0)
 
@@ -83,7 +83,7 @@ def laser_scan(scan: Scan) -> fm.LaserScan:
         pose=fm.Pose(position=fm.Vector3(), orientation=_yaw(0.0)),
         start_angle=first,
         end_angle=last,
-        ranges=scan.ranges_m.astype(np.float64).tolist(),
+        ranges=scan.ranges_m.tolist(),  # float32 -> Python float is exact
     )
 
 
@@ -157,20 +157,22 @@ def route_scene(route: Route) -> fm.SceneUpdate:
     return fm.SceneUpdate(entities=[entity])
 
 
+def _arc_point(curvature: float, s: float) -> fm.Point3:
+    if abs(curvature) < 1e-6:
+        return fm.Point3(x=s, y=0.0, z=0.02)
+    turn = curvature * s
+    return fm.Point3(x=math.sin(turn) / curvature, y=(1.0 - math.cos(turn)) / curvature, z=0.02)
+
+
 def _arc(curvature: float, length: float, color: fm.Color) -> fm.LinePrimitive:
     """An arc from base_link's origin along x, turning left for positive curvature."""
-    s = np.linspace(0.0, max(length, 0.0), _ARC_POINTS)
-    if abs(curvature) < 1e-6:
-        xs, ys = s, np.zeros_like(s)
-    else:
-        xs = np.sin(curvature * s) / curvature
-        ys = (1.0 - np.cos(curvature * s)) / curvature
+    step = max(length, 0.0) / (_ARC_POINTS - 1)
     return fm.LinePrimitive(
         type=fm.LinePrimitiveLineType.LineStrip,
         pose=fm.Pose(position=fm.Vector3(), orientation=_yaw(0.0)),
         thickness=0.04,
         scale_invariant=False,
-        points=[fm.Point3(x=float(x), y=float(y), z=0.02) for x, y in zip(xs, ys, strict=True)],
+        points=[_arc_point(curvature, i * step) for i in range(_ARC_POINTS)],
         color=color,
     )
 
