@@ -30,6 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "the control step offline on a recording, with a model: before driving it",
     ),
     "bench": ("automata.bench.cli", "the mocked car: lap, experiment"),
+    "viz": ("automata.viz.cli", "Foxglove: the layout that opens ready"),
 }
 
 
