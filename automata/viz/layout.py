@@ -1,10 +1,14 @@
 """The Foxglove layout that opens ready: the same panels on a recording and on the live view.
 
 Built with the SDK's typed layout module (``foxglove.layouts``), so a panel or a setting the
-SDK does not know fails here rather than silently in the app; ``layout_json()`` is what
-``automata viz layout`` writes and what docs/foxglove/automata_layout.json holds (a test keeps
-the two equal). Every topic and message path it names is a channel of ``record.schema``
-(a test checks each one against the channel's schema, or the record the car writes).
+SDK does not know fails here rather than silently in the app. That module writes the SDK's
+own format, which Foxglove's notebook and embedded viewer read but the app's "Import from
+file..." does not: the app imports the layout it exports (panels by id in ``configById``, a
+binary split tree in ``layout``). ``app_layout`` turns the one into the other, and
+``layout_json()`` (what ``automata viz layout`` writes and docs/foxglove/automata_layout.json
+holds; a test keeps the two equal) is the app's. Every topic and message path it names is a
+channel of ``record.schema`` (a test checks each one against the channel's schema, or the
+record the car writes).
 
 What it shows:
 
@@ -23,7 +27,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from typing import Final
+from typing import Any, Final
 
 from foxglove import layouts as fl
 
@@ -267,7 +271,78 @@ def layout() -> fl.Layout:
     )
 
 
+# The app's name of each SDK panel type, where they differ (the id's prefix names the panel).
+_APP_PANEL: Final = {"ThreeDee": "3D", "DataSourceInfo": "SourceInfo"}
+
+
+class _AppLayout:
+    """The SDK's layout tree as the app's: ``configById`` and a split tree of panel ids."""
+
+    def __init__(self) -> None:
+        self.config_by_id: dict[str, dict[str, Any]] = {}
+
+    def _id(self, kind: str) -> str:
+        # Stable ids (the committed file is diffed): the kind and its rank among the panels.
+        return f"{kind}!automata{len(self.config_by_id) + 1}"
+
+    def node(self, node: dict[str, Any]) -> Any:
+        kind = node["type"]
+        if kind == "panel":
+            return self._panel(node)
+        if kind == "split":
+            return self._split(node["direction"], node["items"])
+        if kind == "tabs":
+            tab_id = self._id("Tab")
+            self.config_by_id[tab_id] = {}  # holds the place: ids count in document order
+            tabs = [{"title": t["title"], "layout": self.node(t["content"])} for t in node["tabs"]]
+            self.config_by_id[tab_id] = {
+                "activeTabIdx": node.get("selectedTabIndex", 0),
+                "tabs": tabs,
+            }
+            return tab_id
+        raise ValueError(f"layout: no app form for a {kind!r} node")
+
+    def _panel(self, node: dict[str, Any]) -> str:
+        kind = _APP_PANEL.get(node["panelType"], node["panelType"])
+        config = dict(node.get("config", {}))
+        if kind == "3D":  # the app keys a frame's settings "frame:<name>"
+            transforms = config.get("transforms", {})
+            config["transforms"] = {f"frame:{k}": v for k, v in transforms.items()}
+        if "title" in node:
+            config["foxglovePanelTitle"] = node["title"]
+        panel_id = self._id(kind)
+        self.config_by_id[panel_id] = config
+        return panel_id
+
+    def _split(self, direction: str, items: list[dict[str, Any]]) -> Any:
+        """n side-by-side items as the app's nested pairs, each share kept."""
+        first = self.node(items[0]["content"])
+        if len(items) == 1:
+            return first
+        share = items[0]["proportion"] / sum(i["proportion"] for i in items)
+        return {
+            "first": first,
+            "second": self._split(direction, items[1:]),
+            "direction": direction,
+            "splitPercentage": round(100.0 * share, 3),
+        }
+
+
+def app_layout(sdk_layout: fl.Layout) -> dict[str, Any]:
+    """``sdk_layout`` in the form Foxglove's app imports (Layouts, Import from file...)."""
+    tree = json.loads(sdk_layout.to_json())
+    app = _AppLayout()
+    root = app.node(tree["content"])
+    return {
+        "configById": app.config_by_id,
+        "globalVariables": tree.get("variables", {}),
+        "userNodes": {},
+        "playbackConfig": {"speed": 1.0},
+        "layout": root,
+    }
+
+
 def layout_json() -> str:
-    """The layout as the committed file holds it: indented (it is reviewed in diffs), keys in
-    the SDK's order, one trailing newline."""
-    return json.dumps(json.loads(layout().to_json()), indent=2) + "\n"
+    """The layout as the committed file holds it: the app's form, indented (it is reviewed in
+    diffs), one trailing newline."""
+    return json.dumps(app_layout(layout()), indent=2) + "\n"

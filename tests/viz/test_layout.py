@@ -1,5 +1,6 @@
-"""The Foxglove layout: the committed file is what the generator writes, it has the panels the
-README describes, and every topic and message path it names is one the recordings have."""
+"""The Foxglove layout: the committed file is what the generator writes, in the form the app
+imports; it has the panels the README describes, and every topic and message path it names is
+one the recordings have."""
 
 from __future__ import annotations
 
@@ -32,15 +33,27 @@ def _parsed() -> dict[str, Any]:
     return value
 
 
-def _panels(node: Any) -> Iterator[dict[str, Any]]:
-    if isinstance(node, dict):
-        if node.get("type") == "panel":
-            yield node
-        for v in node.values():
-            yield from _panels(v)
-    elif isinstance(node, list):
-        for v in node:
-            yield from _panels(v)
+def _panels(parsed: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    """Each panel of the app's layout: its kind (the id's prefix), title and config."""
+    for panel_id, config in parsed["configById"].items():
+        kind = panel_id.split("!", 1)[0]
+        if kind != "Tab":
+            yield {"panelType": kind, "title": config.get("foxglovePanelTitle"), "config": config}
+
+
+def _ids_in(tree: Any, config_by_id: dict[str, Any]) -> Iterator[str]:
+    """The panel ids a split tree places, into the tabs' own trees."""
+    if isinstance(tree, str):
+        yield tree
+        if tree.startswith("Tab!"):
+            for tab in config_by_id[tree]["tabs"]:
+                yield from _ids_in(tab["layout"], config_by_id)
+    else:
+        assert set(tree) == {"first", "second", "direction", "splitPercentage"}, tree
+        assert tree["direction"] in ("row", "column")
+        assert 0 < tree["splitPercentage"] < 100
+        yield from _ids_in(tree["first"], config_by_id)
+        yield from _ids_in(tree["second"], config_by_id)
 
 
 def _slashed(node: Any) -> Iterator[str]:
@@ -120,16 +133,23 @@ def test_the_committed_layout_is_what_the_generator_writes() -> None:
     )
 
 
+def test_it_is_the_app_import_form_and_places_every_panel_once() -> None:
+    parsed = _parsed()
+    assert set(parsed) == {"configById", "globalVariables", "userNodes", "playbackConfig", "layout"}
+    placed = list(_ids_in(parsed["layout"], parsed["configById"]))
+    assert sorted(placed) == sorted(parsed["configById"])  # each once, none left out
+
+
 def test_the_layout_has_the_panels_the_readme_describes() -> None:
     parsed = _parsed()
-    assert parsed["version"] == 1
     kinds = [p["panelType"] for p in _panels(parsed)]
-    assert kinds.count("ThreeDee") == 1
+    assert kinds.count("3D") == 1
     assert kinds.count("Plot") >= 3
     assert "StateTransitions" in kinds
-    assert "DataSourceInfo" in kinds  # the topics' rates
+    assert "SourceInfo" in kinds  # the topics' rates
+    assert all(p["title"] for p in _panels(parsed))
 
-    (map_panel,) = _by_type("ThreeDee")
+    (map_panel,) = _by_type("3D")
     config = map_panel["config"]
     assert config["fixedFrame"] == wellknown.FRAME_MAP
     assert config["followTf"] == wellknown.FRAME_BASE
@@ -142,9 +162,7 @@ def test_the_layout_has_the_panels_the_readme_describes() -> None:
     }
     assert all(t["visible"] for t in config["topics"].values())
     assert set(config["transforms"]) == {
-        wellknown.FRAME_MAP,
-        wellknown.FRAME_BASE,
-        wellknown.FRAME_LASER,
+        f"frame:{f}" for f in (wellknown.FRAME_MAP, wellknown.FRAME_BASE, wellknown.FRAME_LASER)
     }
 
 
