@@ -240,20 +240,43 @@ TOPICS: Final[dict[str, TopicSpec]] = {
         _json(TOPIC_COMMAND_FINAL, _COMMAND_SCHEMA, Command),
         _json(
             TOPIC_SUPERVISOR,
+            # Mappings: readers take what they know of them. The properties are what
+            # record_step writes (and what Foxglove offers when a path is typed).
             {
-                "$schema": "https://json-schema.org/draft/2020-12/schema",
-                "title": "automata.SupervisorState",
-                "type": "object",
-                "description": "The supervisor's state as a flat mapping (armed, reason, counts)",
+                **_object(
+                    "automata.SupervisorState",
+                    {
+                        "state": {"type": "string"},
+                        "reasons": {"type": "array", "items": {"type": "string"}},
+                        "limits": {"type": "array", "items": {"type": "string"}},
+                        "autonomous": {"type": "boolean"},
+                        "source": {"type": ["string", "null"]},
+                        "fallback": {"type": ["string", "null"]},
+                        "uncertainty": _NUMBER_OR_NULL,
+                        "blend": _NUMBER_OR_NULL,
+                    },
+                    (),
+                ),
+                "description": "The supervisor's state each control step: why it stops or "
+                "limits, who commanded, and an ensemble's uncertainty and blend",
             },
             dict,
         ),
         _json(
             TOPIC_COLLECT,
             {
-                "$schema": "https://json-schema.org/draft/2020-12/schema",
-                "title": "automata.CollectState",
-                "type": "object",
+                **_object(
+                    "automata.CollectState",
+                    {
+                        "drive": {"type": "string"},
+                        "wanted_speed": _NUMBER_OR_NULL,
+                        "wanted_curvature": _NUMBER_OR_NULL,
+                        "offset": _NUMBER_OR_NULL,
+                        "free_path": _NUMBER_OR_NULL,
+                        "events": {"type": "array", "items": {"type": "string"}},
+                    },
+                    (),
+                ),
                 "description": "The collector's pick and why the proposal differs from it "
                 "(events: arc_blocked, geofence_return, ...), one per control step",
             },

@@ -11,10 +11,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
+from automata.control.collect_status import CollectResult, CollectStatus
+from automata.control.supervisor import State, SupervisorOutput
+from automata.messages import STOP, Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.record import codec
 from automata.record.errors import DecodeError, MessageTypeError, UnknownTopicError
 from automata.record.schema import TOPICS
+from automata.record.steps import record_step
 from firmware_protocol.scip import UST_10LX
 
 
@@ -179,3 +182,25 @@ def test_drawn_topics_encode_or_say_nothing_to_draw() -> None:
     assert codec.encode_view("/pose/map", pose, 11) is None
     assert codec.encode("/pose", pose) is not None
     assert codec.encode_view("/tf", SAMPLES["/pose"], 11)  # type: ignore[arg-type]
+
+
+class _Capture:
+    def __init__(self) -> None:
+        self.records: dict[str, object] = {}
+
+    def put(self, topic: str, t_ns: int, message: object) -> bool:
+        self.records[topic] = message
+        return True
+
+
+def test_the_mapping_topics_declare_every_field_record_step_writes() -> None:
+    # /supervisor and /collect are mappings: their schemas list the fields so that Foxglove
+    # offers them; a field written but not declared would be missing from that list.
+    sink = _Capture()
+    status = CollectStatus(drive="route", wanted=Command(1.0, 0.5), free_path=2.0)
+    record_step(sink, CollectResult(SupervisorOutput(STOP, State.DISARMED), collect=status), 7)  # type: ignore[arg-type]
+    for topic in ("/supervisor", "/collect"):
+        record = sink.records[topic]
+        assert isinstance(record, dict)
+        declared = TOPICS[topic].channel.json_schema["properties"]
+        assert set(record) == set(declared), topic
