@@ -348,6 +348,32 @@ class StatusConfig:
     latency_window: int = _num(400, 10, 1_000_000)
 
 
+# A floor on every live-view rate: a rate of 0 would never send (``viz.enabled`` turns the
+# view off); one message in ten seconds is the slowest rate that still shows a topic live.
+_VIZ_MIN_HZ: Final = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class VizConfig:
+    """The live view: a Foxglove WebSocket server in `automata run` and `automata collect`."""
+
+    enabled: bool = False
+    # Loopback: watch from a laptop through an ssh tunnel (README). Any other address lets
+    # anyone on the car's network connect and watch what the car sees and where it is, and
+    # add to its CPU load with every viewer (the view is read-only: nobody can publish).
+    host: str = _text("127.0.0.1")
+    port: int = _num(8765, 0, 65535)  # 0: any free port, logged at start (the bench, tests)
+    # The most messages a second a viewer gets of a topic (its views included: /pose gives
+    # /tf and /pose/map); what comes faster is skipped and counted, never queued.
+    scan_hz: float = _num(10.0, _VIZ_MIN_HZ, 1000.0)  # plenty for a person
+    imu_hz: float = _num(50.0, _VIZ_MIN_HZ, 1000.0)
+    max_hz: float = _num(40.0, _VIZ_MIN_HZ, 1000.0)  # every other topic
+    # Messages the SDK holds per viewer before it drops that viewer's oldest (its
+    # message_backlog_size): 1024 is about 2 s of every topic at the rates above. At least
+    # one send of every channel, which the view hands over at once after a control step.
+    backlog: int = _num(1024, 32, 1_000_000)
+
+
 @dataclass(frozen=True, slots=True)
 class Config:
     """The whole configuration; ``source`` is the file it came from (not a key)."""
@@ -365,6 +391,7 @@ class Config:
     supervisor: SupervisorConfig = SupervisorConfig()
     record: RecordConfig = RecordConfig()
     status: StatusConfig = StatusConfig()
+    viz: VizConfig = VizConfig()
     source: Path | None = field(default=None, metadata={"internal": True})
 
 
@@ -526,6 +553,16 @@ def warnings(cfg: Config) -> tuple[Problem, ...]:
                 "lidar.republish",
                 f"{target[0]} is not loopback: every scan goes onto that network (the bridge "
                 "is meant to run on this computer)",
+            )
+        )
+    viz = cfg.viz
+    if viz.enabled and not is_loopback(viz.host):
+        out.append(
+            Problem(
+                "viz.host",
+                f"{viz.host!r} is not loopback: anyone on that network can open the live view "
+                "and watch the car (read-only), and every viewer adds to the car's CPU load "
+                "(watch through an ssh tunnel to 127.0.0.1 instead)",
             )
         )
     out.extend(operator_link_warnings(cfg))
@@ -960,6 +997,17 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
             f"must name the senders when heartbeat.bind_host {hb.bind_host!r} is not loopback "
             "(anyone on that network could otherwise hold the deadman)",
         )
+
+    viz = cfg.viz
+    if not is_loopback(viz.host):  # loopback names are fine: nothing to look up off-board
+        try:
+            parse_address(viz.host)
+        except ValueError:
+            report(
+                "viz.host",
+                f"{viz.host!r} is not an IP address (the address the live view listens on; "
+                "loopback is 127.0.0.1, every interface 0.0.0.0)",
+            )
 
     ctl = cfg.controller
     if ctl.uncertainty_low >= ctl.uncertainty_high:

@@ -96,6 +96,24 @@ def test_bench_config_disables_the_deadman_and_uses_loopback() -> None:
     assert cfg.car == config.CarConfig()
 
 
+def test_the_live_view_is_off_on_the_car_on_loopback_and_on_in_the_bench_on_any_port() -> None:
+    car = config.load(config.shipped("ut_automata")).viz
+    assert (car.enabled, car.host, car.port) == (False, "127.0.0.1", 8765)
+    assert car == config.VizConfig()
+    bench = config.load(config.shipped("bench")).viz
+    assert (bench.enabled, bench.host, bench.port) == (True, "127.0.0.1", 0)
+    assert config.from_dict({"viz": {"host": "localhost"}}).viz.host == "localhost"
+
+
+def test_a_live_view_off_loopback_warns_only_when_on() -> None:
+    on = config.from_dict({"viz": {"enabled": True, "host": "0.0.0.0"}})
+    (warning,) = (w for w in config.warnings(on) if w.key.startswith("viz."))
+    assert warning.key == "viz.host"
+    assert "anyone on that network" in warning.message
+    off = config.from_dict({"viz": {"host": "0.0.0.0"}})
+    assert not [w for w in config.warnings(off) if w.key.startswith("viz.")]
+
+
 def test_to_yaml_round_trips(tmp_path: Path) -> None:
     cfg = config.load(config.shipped("bench"))
     again = config.load(_write(tmp_path, config.to_yaml(cfg)))
@@ -190,6 +208,11 @@ def test_whole_float_is_accepted_for_an_int_and_int_for_a_float() -> None:
         ({"lidar": {"port": 70000}}, "lidar.port", "allowed: 1 to 65535"),
         ({"vesc": {"command_rate_hz": 10}}, "vesc.command_rate_hz", "allowed: 20 to 1000"),
         ({"collect": {"seed": -1}}, "collect.seed", "allowed: 0 to"),
+        ({"viz": {"scan_hz": 0}}, "viz.scan_hz", "allowed: 0.1 to 1000"),
+        ({"viz": {"imu_hz": 0}}, "viz.imu_hz", "allowed: 0.1 to 1000"),
+        ({"viz": {"max_hz": 0}}, "viz.max_hz", "allowed: 0.1 to 1000"),
+        ({"viz": {"port": 65536}}, "viz.port", "allowed: 0 to 65535"),
+        ({"viz": {"backlog": 8}}, "viz.backlog", "allowed: 32 to"),
     ],
 )
 def test_out_of_range_names_the_key_and_the_range(raw: object, key: str, allowed: str) -> None:
@@ -365,6 +388,7 @@ def test_the_command_rate_floor_is_the_one_the_firmware_timeout_needs() -> None:
         ({"lidar": {"transport": "udp", "host": "0.0.0.0"}}, "lidar.host"),
         ({"heartbeat": {"bind_host": "0.0.0.0"}}, "heartbeat.allow_sources"),
         ({"heartbeat": {"bind_host": "192.168.1.20"}}, "heartbeat.allow_sources"),
+        ({"viz": {"host": "car.local"}}, "viz.host"),  # a name would need a resolver
         ({"collect": {"drive": "route"}}, "route.file"),
         ({"collect": {"drive": "random"}, "lidar": {"required": False}}, "lidar.required"),
         ({"collect": {"drive": "route", "geofence_m": None}, "lidar": {"required": False}}, ""),

@@ -60,3 +60,7 @@ record:
 
 status:
   interval: 1.0             # s between status lines
+
+viz:
+  enabled: true             # the live view of the mocked car (automata bench wire-lap --viz)
+  port: 0                   # any free port, logged at start: two runs never collide

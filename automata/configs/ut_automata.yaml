@@ -131,3 +131,12 @@ record:
 status:
   interval: 1.0             # s between status lines in the journal
   latency_window: 400       # control steps for the step p50/p99: 10 s at 40 Hz
+
+viz:
+  enabled: false            # the live Foxglove view; true to watch the car (README: ssh tunnel)
+  host: 127.0.0.1           # loopback: anything else lets anyone on the car's network watch
+  port: 8765                # Foxglove's default; 0: any free port (logged at start)
+  scan_hz: 10.0             # scans a second a viewer gets: plenty for a person
+  imu_hz: 50.0              # IMU samples a second a viewer gets (of 200)
+  max_hz: 40.0              # every other topic, a second (the control rate)
+  backlog: 1024             # messages held per viewer before its oldest are dropped (~2 s)
