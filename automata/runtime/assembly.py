@@ -3,10 +3,12 @@
 `automata run` and `automata collect` (and so the wire bench, which runs them over its fake
 devices) build the car's drivers and attach an assembly to them (``onboard``); the fast mode
 feeds the same assembly the simulator's samples on its virtual clock. Either way an IMU
-sample reaches the step (its window) and the recorder by ``Assembly.imu``, the other sensors
-the recorder by ``Assembly.record``, and each step's records are written by ``Assembly.step``:
-the wiring exists once. On the car, with ``lidar.republish``, every scan is also sent on to
-ROS (``Assembly.republisher``, ``automata.runtime.scan_share``).
+sample reaches the step (its window) and the sinks by ``Assembly.imu``, the other sensors
+the sinks by ``Assembly.record``, and each step's records are put by ``Assembly.step``: the
+wiring exists once. The sinks are the recorder and, with ``viz.enabled``, the live view
+(``automata.viz.live``, shown by the runtime once it listens). On the car, with
+``lidar.republish``, every scan is also sent on to ROS (``Assembly.republisher``,
+``automata.runtime.scan_share``).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Final, Literal
 
@@ -28,10 +30,11 @@ from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.planning.route import Route, load_route
 from automata.record import schema
 from automata.record.codec import Message
-from automata.record.steps import record_step
+from automata.record.steps import Sink, record_step
 from automata.record.wellknown import CarBody
 from automata.record.writer import FLUSH_INTERVAL_S, QUEUE_SIZE, RecordingWriter
 from automata.runtime.scan_share import ScanRepublisher
+from automata.viz.live import LiveView
 
 log = logging.getLogger("automata.runtime")  # the process's lines, one logger name as before
 
@@ -63,41 +66,53 @@ class RecorderSettings:
 
 
 class Assembly:
-    """A control step and its recorder (None: not recording), fed sample by sample; on the
-    car, the scans' republisher (None: ``lidar.republish`` off)."""
+    """A control step and its sinks: the recorder (None: not recording) and the live view
+    (None: not shown), fed sample by sample; what is drawn at all times (``statics``, for a
+    view); on the car, the scans' republisher (None: ``lidar.republish`` off)."""
 
     def __init__(
         self,
         step_fn: ControlStep,
         recorder: RecordingWriter | None,
         topics: frozenset[str] = SENSOR_TOPICS,
+        statics: Sequence[tuple[str, Message]] = (),
     ) -> None:
         self.step_fn = step_fn
         self.recorder = recorder
+        self.statics = tuple(statics)
+        self.view: LiveView | None = None
         self.republisher: ScanRepublisher | None = None
         self._topics = topics if recorder is not None else frozenset()
+        self._step_sink: Sink | None = recorder
+
+    def show(self, view: LiveView) -> None:
+        """Feed ``view`` too, from the next sample on (every sensor topic and every step)."""
+        self.view = view
+        self._step_sink = view if self.recorder is None else _Both(self.recorder, view)
 
     def imu(self, sample: ImuSample) -> None:
-        """An IMU sample as it arrives: into the step (before the step that reads it), recorded."""
+        """An IMU sample as it arrives: into the step (before the step that reads it), put."""
         self.step_fn.imu(sample)
         self.record(schema.TOPIC_IMU, sample)
 
     def record(self, topic: str, sample: Sample) -> None:
-        """A sensor sample, recorded at its host stamp if its topic is kept."""
+        """A sensor sample at its host stamp: recorded if its topic is kept, and shown."""
         if self.recorder is not None and topic in self._topics:
             self.recorder.put(topic, sample.t_host_ns, sample)
+        if self.view is not None:
+            self.view.put(topic, sample.t_host_ns, sample)
 
     def step(self, inputs: StepInputs, now_ns: int) -> StepResult:
-        """One control period, recorded (u_B, the final command, the supervisor's state)."""
+        """One control period, put (u_B, the final command, the supervisor's state, the plan)."""
         result = self.step_fn.step(inputs, now_ns)
-        if self.recorder is not None:
-            record_step(self.recorder, result, now_ns)
+        if self._step_sink is not None:
+            record_step(self._step_sink, result, now_ns)
         return result
 
     def attach(self, devices: CarDevices, lidar: LidarConfig | None = None) -> None:
-        """Listen to the drivers' topics: the IMU into the step, every kept topic recorded,
-        and with ``lidar.republish`` in ``lidar`` every scan sent on to ROS (last: after
-        the recorder has it)."""
+        """Listen to the drivers' topics: the IMU into the step, every topic to the sinks
+        (a view may be shown later), and with ``lidar.republish`` in ``lidar`` every scan
+        sent on to ROS (last: after the recorder has it)."""
         devices.imu.topic.add_listener(self.imu)
         for name, topic in (
             (schema.TOPIC_SCAN, devices.lidar.topic),
@@ -105,8 +120,7 @@ class Assembly:
             (schema.TOPIC_ODOM, devices.vesc.topic),
             (schema.TOPIC_JOYSTICK, devices.joystick.topic),
         ):
-            if name in self._topics:
-                topic.add_listener(self._recording(name))
+            topic.add_listener(self._recording(name))
         target = None if lidar is None else lidar.republish_target
         if lidar is not None and target is not None:
             driver = devices.lidar
@@ -121,6 +135,22 @@ class Assembly:
 
     def _recording(self, topic: str) -> Callable[[Sample], None]:
         return functools.partial(self.record, topic)
+
+
+class _Both:
+    """The recorder and the view as one sink: a step's records are built once for both."""
+
+    __slots__ = ("_recorder", "_view")
+
+    def __init__(self, recorder: RecordingWriter, view: LiveView) -> None:
+        self._recorder = recorder
+        self._view = view
+
+    def put(self, topic: str, t_ns: int, message: Message) -> bool:
+        """The recorder's answer (the view's False only says that nobody watches)."""
+        recorded = self._recorder.put(topic, t_ns, message)
+        self._view.put(topic, t_ns, message)
+        return recorded
 
 
 def control_step(
@@ -182,9 +212,11 @@ def assemble(
     if route is None and cfg.route.file is not None:
         route = load_route(cfg.route.file)  # once: the step follows it, the recording draws it
     step_fn = control_step(cfg, mode, seed=seed, route=route)
+    statics = drawn_statics(cfg, route)
     if recording is None:
-        return Assembly(step_fn, None)
-    return Assembly(step_fn, open_recorder(cfg, mode, recording, route), recording.topics)
+        return Assembly(step_fn, None, statics=statics)
+    recorder = open_recorder(cfg, mode, recording, route)
+    return Assembly(step_fn, recorder, recording.topics, statics)
 
 
 def collect_seed(cfg: Config, seed: int | None) -> int:

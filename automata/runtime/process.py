@@ -12,7 +12,10 @@ control step, the recorder); this module owns the tasks and stops them in order:
   systemd restarts us;
 - the status line (and ``STATUS=`` to systemd), ``READY=1`` once every required device
   streams, and ``WATCHDOG=1`` only while the control loop keeps its schedule (``status``);
-- the car's latency estimate (``car_latency``).
+- the car's latency estimate (``car_latency``);
+- with ``viz.enabled``, the live view (``automata.viz.live``): started first (a port in use
+  is logged and the car runs without it), flushed after each step's command has gone out and
+  half a period later, stopped after the drivers.
 The recorder is a listener on every topic and writes on its own thread: disk never stalls
 the loop. SIGINT/SIGTERM: brake to zero at max decel through the supervisor, brake the
 motor, flush the recording, exit 0.
@@ -40,6 +43,7 @@ from automata.runtime.car_latency import CarLatency
 from automata.runtime.pacing import IMU_GRACE_PACKETS, Heartbeat, LoopStats, Wake
 from automata.runtime.tasks import StallHook, keep_driver, report_failure
 from automata.sdnotify import Notifier
+from automata.viz.live import LiveView, ViewStartError
 
 log = logging.getLogger("automata.runtime")  # the process's lines, one logger name as before
 
@@ -105,6 +109,7 @@ class Runtime:
             )
         for warning in config_mod.warnings(self.cfg):  # what `check-config` warns about
             log.warning("config: %s", warning)
+        view = self._start_view()
         # The VESC's task too: its run() returns once stop() has braked it at shutdown.
         drivers = [
             asyncio.create_task(keep_driver(name, driver), name=f"driver-{name}")
@@ -156,6 +161,9 @@ class Runtime:
             if self.assembly.republisher is not None:
                 log.info("lidar %s", self.assembly.republisher.line())
             self.assembly.close_republisher()
+            if view is not None:
+                view.stop()
+                log.info("%s", view.line())
             for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
                 loop.remove_signal_handler(sig)
             try:
@@ -169,6 +177,21 @@ class Runtime:
                 self.notifier.close()
                 log.info("stopped (exit %d)", status_code)
         return status_code
+
+    def _start_view(self) -> LiveView | None:
+        """The live view when ``viz.enabled``, shown by the assembly; None when off, or when
+        it cannot listen: the car runs without it (logged as an error naming the port)."""
+        viz = self.cfg.viz
+        if not viz.enabled:
+            return None
+        try:
+            view = LiveView.start(viz, self.assembly.statics)
+        except ViewStartError as e:
+            log.error("viz: %s; running without the live view", e)
+            return None
+        self.assembly.show(view)
+        log.info("viz: live view on %s (Foxglove: Open connection, Foxglove WebSocket)", view.url)
+        return view
 
     async def _stopped_moving(self) -> None:
         while True:
@@ -193,6 +216,8 @@ class Runtime:
 
     async def _control_loop(self) -> None:
         self.heartbeat.start(self.clock())
+        loop = asyncio.get_running_loop()
+        half_period_s = self.period_ns / 2e9
         while True:
             wake = await self._next_wake()
             await self._stall.wait()
@@ -200,6 +225,12 @@ class Runtime:
             self.loop_stats.woken(wake)
             self.step_once(t0)
             self.loop_stats.timed(wake.due_ns, t0, self.clock())
+            view = self.assembly.view
+            if view is not None:
+                # Off the step's path: once this iteration yields, with the command written,
+                # and again mid-period, as far from either step as can be (the IMU's rate).
+                loop.call_soon(view.flush)
+                loop.call_later(half_period_s, view.flush)
 
     async def _next_wake(self) -> Wake:
         """The next step due: the IMU packet that completes the period, or the timer's."""
@@ -239,7 +270,10 @@ class Runtime:
     def status_line(self, now_ns: int) -> str:
         line = status.status_line(self.mode, self.step_fn, self.loop_stats, self.devices, now_ns)
         share = self.assembly.republisher
-        return line if share is None else f"{line} | {share.line()}"
+        if share is not None:
+            line = f"{line} | {share.line()}"
+        view = self.assembly.view
+        return line if view is None else f"{line} | {view.line()}"
 
     def stats(self) -> dict[str, float | int | None]:
         """The control loop's figures over the last ``status.latency_window`` steps (ms)."""
