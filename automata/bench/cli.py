@@ -5,6 +5,7 @@
     automata bench models --out DIR [--seed S] [--compare DIR]   collect + train: the models
     automata bench collect --out FILE --minutes M --seed S [--track T --drive random|route]
     automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
+    automata bench wire-lap [--mode MODE] [--viz [--viz-port PORT]]   the real process (--viz: live)
     automata bench faults [--json] [--only NAME ...] [--out DIR]   the fault matrix (wire)
 
 ``automata.cli`` calls ``configure(parser, "bench")`` and then ``run(args)``. Each verb is one
@@ -482,11 +483,23 @@ def _configure_wire_lap(p: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="copy the process's recording (MCAP) to DIR, e.g. for `automata replay`",
     )
+    p.add_argument(
+        "--viz",
+        action="store_true",
+        help="watch it drive live: the live view on, its ws:// URL printed before the lap",
+    )
+    p.add_argument(
+        "--viz-port",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="with --viz: the view's port (default: the config's viz.port; bench: any free)",
+    )
 
 
 def _run_wire_lap(args: argparse.Namespace) -> int:
     from automata.bench.experiment import CARROT_DISTANCE
-    from automata.bench.wire_lap import run_wire_lap
+    from automata.bench.wire_lap import LiveViewing, run_wire_lap
 
     model = args.model
     if model is None and args.mode == "learned":
@@ -495,6 +508,8 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
         return _fail(
             "wire-lap", f"{args.mode} mode needs a model file (--model): {model}", exit_codes.USAGE
         )
+    if args.viz_port is not None and (not args.viz or not 0 <= args.viz_port <= 65535):
+        return _fail("wire-lap", "--viz-port needs --viz and a port 0..65535", exit_codes.USAGE)
     report = run_wire_lap(
         mode=args.mode,
         model=model if args.mode != "baseline" else None,
@@ -502,6 +517,8 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
         carrot_distance=CARROT_DISTANCE,
         seed=args.seed,
         keep_recording=args.keep_recording,
+        # The URL goes where a person reads it, even beside --json on stdout.
+        viz=LiveViewing(args.viz_port, sys.stderr if args.json else None) if args.viz else None,
     )
     if args.json:
         print(json.dumps(asdict(report)))

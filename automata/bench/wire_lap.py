@@ -3,16 +3,20 @@
 What `make bench` shows a newcomer: the terrain simulator behind the fake devices (VN-100
 and VESC on ptys, Hokuyo on TCP, LOC2 poses over UDP), the real process as a child on its
 own clock, and a report of the lap it drove: time, failed turns, cross-track error, and the
-process's own control-loop figures.
+process's own control-loop figures. With ``viz`` the process's live view is on and its URL is
+printed before the lap starts, to watch the car drive in Foxglove.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 from automata.bench.sim_world import SimWorld
 from automata.bench.simulator import Simulator
@@ -24,6 +28,18 @@ from automata.config import load, shipped
 # A lap of the backyard track is about 40 m; at the slowest target speed the experiment
 # drives (1.6 m/s) with a few failed turns and restarts that is well under two minutes.
 LAP_TIMEOUT_S = 180.0
+# What the process logs once its live view listens, or could not (``Runtime._start_view``).
+VIZ_LINE = r"viz: (live view on (?P<url>ws://\S+)|.*running without the live view)"
+HOW_TO_WATCH = "open Foxglove, Open connection, Foxglove WebSocket, this URL: {url}"
+
+
+@dataclass(frozen=True, slots=True)
+class LiveViewing:
+    """Watch the lap live: the process's view on, at ``port`` (None: the config's), its URL
+    printed to ``out`` (None: stdout) before the lap starts."""
+
+    port: int | None = None
+    out: TextIO | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,8 +86,10 @@ def run_wire_lap(
     carrot_distance: float | None = None,
     seed: int = 0,
     keep_recording: Path | None = None,
+    viz: LiveViewing | None = None,
 ) -> WireLapReport:
-    """Drive one lap; ``keep_recording``: copy the process's recording there (for replay)."""
+    """Drive one lap; ``keep_recording``: copy the process's recording there (for replay);
+    ``viz``: with the live view on, its URL printed before the lap starts."""
     car = load(shipped("bench")).car
     track = load_track(TRACKS_DIR / "backyard_8turn.yaml")
     sim = Simulator(track, backyard(seed), seed=seed)
@@ -85,10 +103,16 @@ def run_wire_lap(
             overrides["controller.carrot_distance"] = str(carrot_distance)
         if model is not None:
             overrides["controller.model"] = str(model.resolve())
+        if viz is not None:
+            overrides["viz.enabled"] = "true"
+            if viz.port is not None:
+                overrides["viz.port"] = str(viz.port)
         crossings: list[float] = []
         with bench:
             overrides |= bench.wire.overrides()
             with RuntimeProcess("run", overrides, args=("--stats-json", str(stats_file))) as proc:
+                if viz is not None:
+                    _announce(proc.wait_for_line(VIZ_LINE, START_TIMEOUT_S), viz.out or sys.stdout)
                 proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
                 start_s = sim.time
                 start_distance = sim.distance
@@ -122,3 +146,12 @@ def run_wire_lap(
         runtime=runtime,
         last_status=status.split(": ", 1)[-1],
     )
+
+
+def _announce(line: re.Match[str], out: TextIO) -> None:
+    url = line.group("url")
+    if url is None:
+        print(f"live view: none ({line.group(0)})", file=out, flush=True)
+        return
+    print(f"live view: {url}", file=out)
+    print(HOW_TO_WATCH.format(url=url), file=out, flush=True)
