@@ -2,7 +2,7 @@
 wire, what clocks the loop, step time, jitter, CPU; quiet and beside a CPU hog.
 
     .venv/bin/python benchmarks/runtime_latency.py [--seconds N] [--quick] [--hog both|off|only]
-        [--before CHECKOUT] [--json]
+        [--before CHECKOUT | --viewer] [--json]
 
 The process runs in learned mode at the car's rates (200 Hz IMU, 40 Hz scans and poses,
 40 Hz control, the VESC keepalive at 50 Hz, recording on) against the fakes of
@@ -30,6 +30,12 @@ baseline always asks to drive, and the VESC's ERPM follows its command.
 ``automata`` package on PYTHONPATH, e.g. /work/main; the fakes stay this checkout's) and
 prints both, each figure also as a share of the control period (25 ms).
 
+``--viewer`` runs the same phases twice, both with the live view on (bench.yaml): first with
+no viewer, then with a Foxglove WebSocket client (``tests/viz/foxglove_client.py``) connected
+and subscribed to every channel, reading everything (it counts, it does not decode: a real
+viewer's CPU is on another computer). It prints both and the step p99, jitter p99 and CPU of
+the second as a ratio of the first's. The client runs in this process, on the same 2 cores.
+
 Figures, not a test. Targets on this 2-core machine (issue 14): IMU -> command p50 <= 1 ms
 and p99 <= 2 ms, quiet and under the hog; step p99 <= 1.25 ms; jitter p99 <= 1 ms under the
 hog. With --json: one JSON object (this checkout's figures; ``before_`` keys with --before).
@@ -38,10 +44,14 @@ hog. With --json: one JSON object (this checkout's figures; ``before_`` keys wit
 from __future__ import annotations
 
 import argparse
+import asyncio
 import bisect
+import contextlib
 import itertools
 import json
 import math
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -61,8 +71,14 @@ from automata.bench.devices.fake_vesc import MotorCommand, MotorState, Received
 from automata.bench.kinematic_world import MAX_RANGE_MM
 from automata.bench.lidar_sim import N_BEAMS
 from automata.bench.wire import READY_LINE, RuntimeProcess, Wire, WireThread
+from automata.bench.wire_lap import VIZ_LINE
 from automata.planning.route import load_route
+from automata.viz.live import CHANNELS
 from firmware_protocol import vesc as vesc_codec
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "viz"))  # the Foxglove WebSocket client the tests use
+from foxglove_client import FoxgloveClient  # noqa: E402
 
 KEYS = (
     "imu_to_command_p50_ms",
@@ -84,6 +100,7 @@ MARKERS = 40  # distinct gyro z values: one cycle is 200 ms at 200 Hz, far above
 MARKER_LOW = -1.2  # 1/m: the markers span +-1.2, inside the car's 1.35 curvature limit
 MARKER_STEP = 2.4 / (MARKERS - 1)
 READY_TIMEOUT_S = 60.0
+VIEWER_TIMEOUT_S = 30.0  # to connect, subscribe to every channel and get a first message
 # Past the start the IMU window must fill (0.5 s) before the model drives.
 SETTLE_S = 2.0
 BENCH = config.load(config.shipped("bench"))
@@ -169,6 +186,89 @@ class Phase:
     unmatched: int  # servo frames in the span that carried no marker (baseline steps)
     motor_intervals_ms: list[float]  # between successive motor frames on the wire
     command_intervals_ms: list[float]  # between frames carrying a new step's command
+    viewer_rate: float = math.nan  # messages a second the viewer got
+    viewer_cpu_percent: float = math.nan  # the viewer's process, once it is subscribed
+
+
+VIEWER_READY = "subscribed"  # what the viewer's process prints at its first message
+
+
+class Viewer:
+    """A Foxglove viewer of every channel in a process of its own (this one runs the fakes:
+    the viewer's Python must not take their GIL), counting what arrives."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.rate = math.nan  # messages a second, from its first message to its last
+        self.cpu_percent = math.nan  # its process's CPU, on the same cores as the runtime's
+        self._proc: subprocess.Popen[str] | None = None
+        self._started_ns = 0
+        self._started_cpu = 0.0
+
+    def __enter__(self) -> Viewer:
+        here = Path(__file__).resolve()
+        self._proc = subprocess.Popen(
+            [sys.executable, str(here), "--viewer-of", self.url],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        stdout = self._proc.stdout
+        assert stdout is not None  # stdout=PIPE
+        ready, _, _ = select.select([stdout], [], [], VIEWER_TIMEOUT_S)
+        if not ready or stdout.readline().strip() != VIEWER_READY:
+            self.close()
+            raise SystemExit(f"viewer: nothing from {self.url} in {VIEWER_TIMEOUT_S:g} s")
+        self._started_ns, self._started_cpu = time.monotonic_ns(), cpu_seconds(self._proc.pid)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        proc = self._proc
+        if proc is None or proc.poll() is not None:
+            return
+        if self._started_ns:
+            cpu = cpu_seconds(proc.pid) - self._started_cpu
+            self.cpu_percent = 100.0 * cpu / ((time.monotonic_ns() - self._started_ns) / 1e9)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=VIEWER_TIMEOUT_S)
+        count, seconds = (float(x) for x in out.split()[-2:])
+        self.rate = count / seconds if seconds > 0 else math.nan
+
+
+def cpu_seconds(pid: int) -> float:
+    """A process's user + system CPU time so far (Linux: /proc/PID/stat)."""
+    stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii")
+    fields = stat[stat.rindex(")") + 2 :].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+async def view_everything(url: str) -> None:
+    """The viewer's process: subscribe to every channel, count until SIGTERM, then print
+    the count and the seconds from the first message to the last."""
+    stop = asyncio.Event()
+    asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
+    count, first, last = 0, 0.0, 0.0
+    async with await FoxgloveClient.connect(url, decode=False) as client:
+        await client.wait_advertised(CHANNELS)
+        await client.subscribe()
+
+        async def read() -> None:
+            nonlocal count, first, last
+            while True:
+                await client.receive()
+                last = time.monotonic()
+                if count == 0:
+                    first = last
+                    print(VIEWER_READY, flush=True)
+                count += 1
+
+        reader = asyncio.create_task(read())
+        await stop.wait()
+        reader.cancel()
+        await asyncio.gather(reader, return_exceptions=True)
+    print(count - 1, last - first, flush=True)
 
 
 def wire_intervals(
@@ -230,8 +330,10 @@ def run_phase(
     hog: bool,
     extra: dict[str, str],
     runtime_from: Path | None = None,
+    viewer: bool = False,
 ) -> Phase:
-    """One measured span; ``runtime_from``: run that checkout's runtime (PYTHONPATH)."""
+    """One measured span; ``runtime_from``: run that checkout's runtime (PYTHONPATH);
+    ``viewer``: with a viewer of every channel connected to the live view meanwhile."""
     route = load_route(BENCH.route.file) if BENCH.route.file else None
     if route is None:
         raise SystemExit("bench.yaml names no route")
@@ -256,14 +358,23 @@ def run_phase(
         args = ["--stats-json", str(stats_path)]
         # From the other checkout's directory too: ``-m`` puts the working directory first.
         env = None if runtime_from is None else {"PYTHONPATH": str(runtime_from)}
-        with RuntimeProcess("run", overrides, args=args, env=env, cwd=runtime_from) as proc:
+        with (
+            RuntimeProcess("run", overrides, args=args, env=env, cwd=runtime_from) as proc,
+            contextlib.ExitStack() as watching,
+        ):
+            url = proc.wait_for_line(VIZ_LINE, READY_TIMEOUT_S).group("url") if viewer else None
             proc.wait_for_line(READY_LINE, READY_TIMEOUT_S)
+            if viewer:
+                if url is None:
+                    raise SystemExit(f"--viewer: the live view did not start:\n{proc.output}")
+                watcher = watching.enter_context(Viewer(url))
             if hog:
                 hogger = subprocess.Popen([sys.executable, "-c", "while True: pass"])
             time.sleep(SETTLE_S)
             t0, cpu0 = time.monotonic_ns(), proc.cpu_seconds()
             time.sleep(seconds)
             t1, cpu1 = time.monotonic_ns(), proc.cpu_seconds()
+            watching.close()  # the viewer leaves before the process stops
             proc.send_signal(signal.SIGTERM)
             code = proc.wait()
             if hogger is not None:
@@ -277,7 +388,8 @@ def run_phase(
     motor, commands = wire_intervals(frames, (t0, t1))
     stats = json.loads(stats_path.read_text(encoding="utf-8"))
     cpu = 100.0 * (cpu1 - cpu0) / ((t1 - t0) / 1e9)
-    return Phase(latencies, stats, cpu, unmatched, motor, commands)
+    rate, viewer_cpu = (watcher.rate, watcher.cpu_percent) if viewer else (math.nan, math.nan)
+    return Phase(latencies, stats, cpu, unmatched, motor, commands, rate, viewer_cpu)
 
 
 def pct(values: list[float], q: float) -> float:
@@ -325,6 +437,8 @@ def rows(phase: Phase | None) -> list[tuple[str, float, bool]]:
         ("overruns", stat(phase, "overruns"), False),
         ("timer takeovers (switches)", stat(phase, "clock_switches"), False),
         ("CPU (% of one core)", phase.cpu_percent, False),
+        ("viewer messages/s", phase.viewer_rate, False),
+        ("viewer process CPU (%)", phase.viewer_cpu_percent, False),
     ]
 
 
@@ -354,17 +468,60 @@ def figures(run: Run, prefix: str = "") -> dict[str, float]:
 
 
 def measure(
-    seconds: float, model: Path, d: Path, hog: str, extra: dict[str, str], runtime_from: Path | None
+    seconds: float,
+    model: Path,
+    d: Path,
+    hog: str,
+    extra: dict[str, str],
+    runtime_from: Path | None,
+    viewer: bool = False,
 ) -> Run:
-    quiet = (
-        None
-        if hog == "only"
-        else run_phase(seconds, model, d / "quiet", False, extra, runtime_from)
-    )
-    loaded = (
-        None if hog == "off" else run_phase(seconds, model, d / "loaded", True, extra, runtime_from)
-    )
+    def phase(name: str, loaded: bool) -> Phase:
+        return run_phase(seconds, model, d / name, loaded, extra, runtime_from, viewer)
+
+    quiet = None if hog == "only" else phase("quiet", False)
+    loaded = None if hog == "off" else phase("loaded", True)
     return Run(quiet, loaded)
+
+
+# With --viewer: each figure with a viewer connected, as a ratio of the same without one.
+RATIOS = (("step p99", "step_p99_ms"), ("jitter p99", "jitter_p99_ms"), ("CPU", "cpu_percent"))
+
+
+def ratios(none: Run, viewer: Run) -> list[tuple[str, str, str, float, float]]:
+    """(phase, figure, key, without a viewer, with one) for each phase both runs have."""
+    out = []
+    phases = (("quiet", none.quiet, viewer.quiet), ("CPU hog", none.loaded, viewer.loaded))
+    for label, a, b in phases:
+        if a is None or b is None:
+            continue
+        for name, key in RATIOS:
+            if key == "cpu_percent":
+                out.append((label, name, key, a.cpu_percent, b.cpu_percent))
+            else:
+                out.append((label, name, key, stat(a, key), stat(b, key)))
+    return out
+
+
+def ratio_lines(none: Run, viewer: Run) -> list[str]:
+    lines = []
+    for label, name, key, x, y in ratios(none, viewer):
+        unit = "%" if key == "cpu_percent" else " ms"
+        lines.append(
+            f"  {label:8} {name:11} viewer / none = {y:.3f}{unit} / {x:.3f}{unit} = "
+            f"{y / x if x else math.nan:.2f}"
+        )
+    return lines
+
+
+def ratio_figures(none: Run, viewer: Run) -> dict[str, float]:
+    out = {}
+    for label, _, key, x, y in ratios(none, viewer):
+        prefix = "viewer_" if label == "quiet" else "viewer_loaded_"
+        base = key.removesuffix("_ms").removesuffix("_percent")
+        out[prefix + key] = y
+        out[f"{prefix}{base}_ratio"] = y / x if x else math.nan
+    return out
 
 
 def cell(value: float, timed: bool) -> str:
@@ -385,16 +542,26 @@ def main() -> None:
         default="both",
         help="the phase beside a busy-looping process: as well (default), not, or alone",
     )
-    parser.add_argument(
+    against = parser.add_mutually_exclusive_group()
+    against.add_argument(
         "--before",
         type=Path,
         default=None,
         metavar="CHECKOUT",
         help="first run the runtime of this checkout (e.g. /work/main) and print both",
     )
+    against.add_argument(
+        "--viewer",
+        action="store_true",
+        help="run each phase with no viewer and with one subscribed to everything; the ratio",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--viewer-of", metavar="URL", help=argparse.SUPPRESS)  # its process
     config.add_override_argument(parser)  # --set KEY=VALUE for the runtime, e.g. record.enabled
     args = parser.parse_args()
+    if args.viewer_of is not None:
+        asyncio.run(view_everything(args.viewer_of))
+        return
     extra = {k: str(v) for k, v in config.overrides_from(args.overrides).items()}
     seconds = 5.0 if args.quick else args.seconds
     runs: list[tuple[str, Run]] = []
@@ -404,10 +571,12 @@ def main() -> None:
         if args.before is not None:
             before = measure(seconds, model, d / "before", args.hog, extra, args.before.resolve())
             runs.append(("before", before))
+        if args.viewer:
+            runs.append(("no viewer", measure(seconds, model, d / "none", args.hog, extra, None)))
         runs.append(
             (
-                "after" if args.before else "",
-                measure(seconds, model, d / "after", args.hog, extra, None),
+                "after" if args.before else "viewer" if args.viewer else "",
+                measure(seconds, model, d / "after", args.hog, extra, None, args.viewer),
             )
         )
 
@@ -415,6 +584,8 @@ def main() -> None:
         out: dict[str, float] = {}
         for name, run in runs:
             out |= figures(run, "before_" if name == "before" else "")
+        if args.viewer:
+            out = figures(runs[0][1]) | ratio_figures(runs[0][1], runs[1][1])
         print(json.dumps({k: round(v, 3) for k, v in out.items()}))
         return
     print(
@@ -432,6 +603,9 @@ def main() -> None:
     table = [rows(phase) for _, phase in columns]
     for i, (name, _, timed) in enumerate(table[0]):
         print(f"{name:<32}" + "".join(" " + cell(t[i][1], timed) for t in table))
+    if args.viewer:
+        print("with a viewer of every channel against none (the live view on in both):")
+        print("\n".join(ratio_lines(runs[0][1], runs[1][1])))
 
 
 if __name__ == "__main__":
