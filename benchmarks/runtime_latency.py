@@ -34,7 +34,8 @@ prints both, each figure also as a share of the control period (25 ms).
 no viewer, then with a Foxglove WebSocket client (``tests/viz/foxglove_client.py``) connected
 and subscribed to every channel, reading everything (it counts, it does not decode: a real
 viewer's CPU is on another computer). It prints both and the step p99, jitter p99 and CPU of
-the second as a ratio of the first's. The client runs in this process, on the same 2 cores.
+the second as a ratio of the first's. The client runs in a process of its own (this one runs
+the fakes, whose timing its Python must not disturb), on the same 2 cores.
 
 Figures, not a test. Targets on this 2-core machine (issue 14): IMU -> command p50 <= 1 ms
 and p99 <= 2 ms, quiet and under the hog; step p99 <= 1.25 ms; jitter p99 <= 1 ms under the

@@ -464,6 +464,9 @@ def _run_lap(args: argparse.Namespace) -> int:
 # --- wire-lap -----------------------------------------------------------------------------
 
 DEFAULT_WIRE_MODEL = Path("models/backyard_learned.onnx")  # the shipped model, from the repo
+# wire-lap --viz: the car's own viz.port (Foxglove's default), not the bench's "any free port":
+# a newcomer points Foxglove at it first, and the lap is on screen from its first metre.
+WATCH_PORT = 8765
 
 
 def _configure_wire_lap(p: argparse.ArgumentParser) -> None:
@@ -493,7 +496,9 @@ def _configure_wire_lap(p: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="PORT",
-        help="with --viz: the view's port (default: the config's viz.port; bench: any free)",
+        help=f"with --viz: the view's port (default {WATCH_PORT}, Foxglove's own: a Foxglove "
+        "already connecting to it, which retries by itself, shows the lap from its start; "
+        "0: any free port)",
     )
 
 
@@ -518,7 +523,12 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
         seed=args.seed,
         keep_recording=args.keep_recording,
         # The URL goes where a person reads it, even beside --json on stdout.
-        viz=LiveViewing(args.viz_port, sys.stderr if args.json else None) if args.viz else None,
+        viz=LiveViewing(
+            WATCH_PORT if args.viz_port is None else args.viz_port,
+            sys.stderr if args.json else None,
+        )
+        if args.viz
+        else None,
     )
     if args.json:
         print(json.dumps(asdict(report)))
