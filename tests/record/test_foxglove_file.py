@@ -4,24 +4,19 @@ the version-1 recordings still read."""
 
 from __future__ import annotations
 
-import json
 from collections import Counter
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
 
 import numpy as np
 import pytest
-from mcap.decoder import DecoderFactory as McapDecoderFactory
-from mcap.reader import McapReader, make_reader
-from mcap.records import Schema as McapSchema
-from mcap_protobuf.decoder import DecoderFactory
+from mcap.reader import make_reader
 
 from automata.bench.lidar_sim import BEAM_ANGLES
 from automata.messages import ImuSample, Pose, Scan
 from automata.record.reader import RecordingReader, read_info
 from automata.record.schema import CHANNELS, DATA_TOPICS
 from firmware_protocol.scip import UST_10LX
+from tests import foxglove_reading
 from tests.replay.recorded_drive import record_drive
 
 V1 = sorted((Path(__file__).resolve().parents[1] / "data" / "recording_v1").glob("*.mcap"))
@@ -35,19 +30,6 @@ def drive(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return record_drive(tmp_path_factory.mktemp("drive"), seconds=4.0, rotate_seconds=1.5)
 
 
-class _JsonDecoderFactory(McapDecoderFactory):
-    """JSON channels as Foxglove reads them: the payload is one JSON object."""
-
-    def decoder_for(
-        self, message_encoding: str, schema: McapSchema | None
-    ) -> Callable[[bytes], Any] | None:
-        return json.loads if message_encoding == "json" else None
-
-
-def _reader(f: BinaryIO) -> McapReader:
-    return make_reader(f, decoder_factories=[DecoderFactory(), _JsonDecoderFactory()])
-
-
 def test_every_channel_has_its_schema_and_every_message_decodes(drive: list[Path]) -> None:
     assert len(drive) == 3
     with open(drive[0], "rb") as f:
@@ -56,16 +38,7 @@ def test_every_channel_has_its_schema_and_every_message_decodes(drive: list[Path
     names = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
     assert names == {topic: spec.schema_name for topic, spec in CHANNELS.items()}
     for path in drive:
-        with open(path, "rb") as f:
-            reader = _reader(f)
-            counts: Counter[str] = Counter()
-            for schema, channel, _, decoded in reader.iter_decoded_messages(log_time_order=False):
-                assert schema is not None
-                counts[channel.topic] += 1
-                if channel.message_encoding == "protobuf":
-                    assert type(decoded).__name__ == schema.name.split(".")[-1]
-                else:
-                    assert isinstance(decoded, dict)
+        _, counts, _ = foxglove_reading.decoded(path)
         # Each file alone shows the car, its laser and the route, and has its scans' geometry.
         for topic in STATICS:
             assert counts[topic] == 1, (path.name, topic)
@@ -76,11 +49,7 @@ def test_every_channel_has_its_schema_and_every_message_decodes(drive: list[Path
 
 
 def test_the_drawn_messages_are_what_foxglove_draws(drive: list[Path]) -> None:
-    with open(drive[0], "rb") as f:
-        reader = _reader(f)
-        first = {}
-        for _, channel, _, decoded in reader.iter_decoded_messages(log_time_order=False):
-            first.setdefault(channel.topic, decoded)
+    _, _, first = foxglove_reading.decoded(drive[0])
     scan = first["/scan"]
     assert scan.frame_id == "laser"
     assert len(scan.ranges) == 1081

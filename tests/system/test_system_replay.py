@@ -16,7 +16,10 @@ from wire_scenarios import READY_TIMEOUT_S, car
 
 from automata.bench.wire import READY_LINE
 from automata.cli import main
+from automata.record import schema
 from automata.replay.replayer import replay
+from automata.viz import layout
+from tests import foxglove_reading
 
 pytestmark = pytest.mark.system
 
@@ -80,3 +83,24 @@ def test_the_process_logs_its_latency_beside_the_models(
     ]
     assert shutdown, output[-2000:]
     assert shutdown[0].endswith("| model 80.0 ms (fixed, from the metadata)")
+
+
+def test_the_recording_opens_in_foxglove_and_draws_what_the_layout_shows(
+    recorded_run: tuple[list[Path], str],
+) -> None:
+    """What `make bench` records, read back as Foxglove reads it: every message decodes by the
+    schema in the file, and every topic of the shipped layout's 3D panel has something to
+    draw, in every file (the car, its laser and the route at the top of each)."""
+    files, _ = recorded_run
+    app = layout.app_layout(layout.layout())
+    (map_panel,) = [c for k, c in app["configById"].items() if k.startswith("3D!")]
+    shown = set(map_panel["topics"]) | {schema.TOPIC_TF, schema.TOPIC_TF_STATIC}
+    assert files
+    for path in files:
+        names, counts, first = foxglove_reading.decoded(path)
+        assert {t: names[t] for t in shown} == {t: schema.CHANNELS[t].schema_name for t in shown}
+        missing = {t for t in shown if counts[t] == 0}
+        assert not missing, f"{path.name}: nothing to draw on {sorted(missing)}"
+        assert len(first[schema.TOPIC_SCAN].ranges) == 1081
+        assert len(first[schema.TOPIC_SCENE_ROUTE].entities[0].lines[0].points) > 10
+        assert first[schema.TOPIC_TF].child_frame_id == "base_link"
