@@ -27,6 +27,7 @@ from automata.record.errors import DecodeError, MessageTypeError, UnknownTopicEr
 from automata.record.schema import (
     TOPIC_POSE_MAP,
     TOPIC_SCAN,
+    TOPIC_SCAN_GEOMETRY,
     TOPIC_SCENE_CAR,
     TOPIC_SCENE_PLAN,
     TOPIC_SCENE_ROUTE,
@@ -210,18 +211,17 @@ def encode_view(channel: str, message: Message, t_ns: int) -> bytes | None:
 
 def encode_geometry(angles: np.ndarray[Any, Any]) -> bytes:
     """The ``/scan/geometry`` record of a scan's angle table."""
-    return _json_bytes(
-        "/scan/geometry", {"count": int(angles.shape[0]), "angles_f32le": _f32_b64(angles)}
-    )
+    record = {"count": int(angles.shape[0]), "angles_f32le": _f32_b64(angles)}
+    return _json_bytes(TOPIC_SCAN_GEOMETRY, record)
 
 
 def decode_geometry(data: bytes) -> np.ndarray[Any, np.dtype[np.float32]]:
     """The angle table of a ``/scan/geometry`` record."""
-    d = _json_object("/scan/geometry", data)
+    d = _json_object(TOPIC_SCAN_GEOMETRY, data)
     try:
         return _b64_f32(d["angles_f32le"], _int(d["count"]))
     except KeyError as e:
-        raise DecodeError(f"/scan/geometry: missing {e}") from e
+        raise DecodeError(f"{TOPIC_SCAN_GEOMETRY}: missing {e}") from e
 
 
 def _json_object(topic: str, data: bytes) -> dict[str, Any]:
