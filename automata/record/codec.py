@@ -199,14 +199,24 @@ def encode(topic: str, message: Message, t_ns: int = 0) -> bytes | None:
     if draw is None:
         return _json_bytes(topic, to_json_obj(topic, message))
     _checked(topic, message)
-    drawn = draw(message, t_ns)
-    return None if drawn is None else drawn.encode()
+    return _drawn_bytes(topic, draw, message, t_ns)
 
 
 def encode_view(channel: str, message: Message, t_ns: int) -> bytes | None:
     """The bytes of a channel drawn from another topic's message (``TopicSpec.views``)."""
-    drawn = _DRAWN[channel](message, t_ns)
-    return None if drawn is None else drawn.encode()
+    return _drawn_bytes(channel, _DRAWN[channel], message, t_ns)
+
+
+def _drawn_bytes(
+    channel: str, draw: Callable[[Any, int], _Drawn], message: Message, t_ns: int
+) -> bytes | None:
+    # What the SDK's constructors refuse (a time past its 32-bit seconds, a value of the wrong
+    # kind) is this message's fault, as a type that does not fit: the caller counts it.
+    try:
+        drawn = draw(message, t_ns)
+        return None if drawn is None else drawn.encode()
+    except (ValueError, OverflowError, TypeError) as e:
+        raise MessageTypeError(f"{channel}: cannot be drawn: {e}") from e
 
 
 def encode_geometry(angles: np.ndarray[Any, Any]) -> bytes:

@@ -287,22 +287,18 @@ class RecordingReader:
                 if channel is None:
                     report.unknown_topic += 1
                     continue
-                # The geometry is read whenever the scans are.
-                wanted = channel.topic if channel.kind != "geometry" else TOPIC_SCAN
-                if channel.kind == "drawn" or wanted not in self.topics:
+                if channel.kind == "drawn" or channel.topic not in self.topics:
+                    # The geometry whenever the scans are read, before any order check: it is
+                    # not data, and the scans after it need it however late it is.
+                    if channel.kind == "geometry" and TOPIC_SCAN in self.topics:
+                        channel.decode_or_count(rec, report, path)
                     continue
                 written = self.order == "written"
                 if not written and last_out is not None and rec.log_time < last_out:
                     report.late += 1
                     continue
-                try:
-                    payload = channel.decode(rec)
-                except DecodeError as e:
-                    report.undecodable += 1
-                    if report.undecodable == 1:
-                        log.warning("%s: undecodable record (further ones counted): %s", path, e)
-                    continue
-                if payload is None:  # the scans' geometry: applied, not yielded
+                payload = channel.decode_or_count(rec, report, path)
+                if payload is None:
                     continue
                 record = Record(channel.topic, rec.log_time, payload)
                 if written:
@@ -340,6 +336,17 @@ class _Channel:
     kind: Literal["json", "scan_v1", "laserscan", "geometry", "drawn"]
     scans: _Scans
     laserscan: LaserScanDecoder | None = None
+
+    def decode_or_count(self, rec: Message, report: FileReport, path: Path) -> Payload | None:
+        """The record's payload; None for the geometry (applied) or a record that does not
+        decode (counted in ``report``, the first one logged)."""
+        try:
+            return self.decode(rec)
+        except DecodeError as e:
+            report.undecodable += 1
+            if report.undecodable == 1:
+                log.warning("%s: undecodable record (further ones counted): %s", path, e)
+            return None
 
     def decode(self, rec: Message) -> Payload | None:
         if self.kind == "json":

@@ -22,7 +22,7 @@ def record_step(writer: Sink, result: StepResult, now_ns: int) -> None:
     """Put the step's records (never blocks): the runtime and the bench's collection."""
     if result.decision is not None:
         writer.put(schema.TOPIC_COMMAND_BASELINE, now_ns, result.decision.command)
-        writer.put(schema.TOPIC_SCENE_PLAN, now_ns, result)
+    writer.put(schema.TOPIC_SCENE_PLAN, now_ns, result)  # without a plan: the last one deleted
     final = result.final
     writer.put(schema.TOPIC_COMMAND_FINAL, now_ns, final.command)
     writer.put(

@@ -177,17 +177,19 @@ def _arc(curvature: float, length: float, color: fm.Color) -> fm.LinePrimitive:
     )
 
 
-def plan_scene(result: StepResult, now_ns: int) -> fm.SceneUpdate | None:
+def plan_scene(result: StepResult, now_ns: int) -> fm.SceneUpdate:
     """One control step in base_link: the carrot, u_B's arc over its free path and the arc
     of the command sent over the same length (the IKD's correction is the gap between them).
-    None when the step had no plan (no pose) or a value is not finite."""
+    A step without a plan (no pose) or with a value that is not finite deletes the last one:
+    a plan the car no longer has must not stay drawn."""
     d = result.decision
-    if d is None:
-        return None
     final = result.final.command
-    values = (d.carrot_x, d.carrot_y, d.curvature, d.free_path, final.curvature)
-    if not all(math.isfinite(v) for v in values):
-        return None
+    values = () if d is None else (d.carrot_x, d.carrot_y, d.curvature, d.free_path)
+    if d is None or not all(math.isfinite(v) for v in (*values, final.curvature)):
+        gone = fm.SceneEntityDeletion(
+            timestamp=timestamp(now_ns), type=fm.SceneEntityDeletionType.MatchingId, id=ENTITY_PLAN
+        )
+        return fm.SceneUpdate(deletions=[gone])
     carrot = fm.SpherePrimitive(
         pose=fm.Pose(
             position=fm.Vector3(x=d.carrot_x, y=d.carrot_y, z=0.05), orientation=_yaw(0.0)

@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any
 
 import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from hypothesis import given
 from hypothesis import strategies as st
 
 from automata.control.collect_status import CollectResult, CollectStatus
+from automata.control.step import StepResult
 from automata.control.supervisor import State, SupervisorOutput
 from automata.messages import STOP, Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.record import codec
@@ -204,3 +207,28 @@ def test_the_mapping_topics_declare_every_field_record_step_writes() -> None:
         assert isinstance(record, dict)
         declared = TOPICS[topic].channel.json_schema["properties"]
         assert set(record) == set(declared), topic
+
+
+def _scene_update(data: bytes) -> Any:
+    """A /scene/plan record decoded by its own schema, as Foxglove decodes it."""
+    channel = TOPICS["/scene/plan"].channel
+    files = descriptor_pb2.FileDescriptorSet.FromString(channel.schema_data)
+    pool = descriptor_pool.DescriptorPool()
+    for f in files.file:
+        pool.Add(f)
+    message = message_factory.GetMessageClass(pool.FindMessageTypeByName(channel.schema_name))()
+    message.ParseFromString(data)
+    return message
+
+
+def test_a_step_without_a_plan_deletes_the_drawn_one() -> None:
+    # A plan the car no longer has (no pose: no decision) must not stay on screen.
+    data = codec.encode("/scene/plan", StepResult(SupervisorOutput(STOP, State.DISARMED)), 7)
+    assert data is not None
+    update = _scene_update(data)
+    assert len(update.entities) == 0
+    assert [d.id for d in update.deletions] == ["plan"]
+    sink = _Capture()
+    record_step(sink, StepResult(SupervisorOutput(STOP, State.DISARMED)), 7)  # type: ignore[arg-type]
+    assert "/scene/plan" in sink.records
+    assert "/command/baseline" not in sink.records

@@ -19,6 +19,9 @@ from mcap.stream_reader import StreamReader
 from automata.messages import ImuSample, Pose, Scan
 from automata.record.reader import RecordingReader
 
+# What the child's scans carry (the same expression as in CHILD).
+ANGLES = (np.arange(1081, dtype=np.float64) * 0.0043633 - 2.3562).astype(np.float32)
+
 # Generous: the child starts an interpreter and imports numpy on a shared 2-core machine.
 CHILD_TIMEOUT_S = 60.0
 FLUSHED_BEFORE_KILL = 400
@@ -112,7 +115,9 @@ def test_sigkill_leaves_flushed_records_readable(tmp_path: Path) -> None:
         expected = np.full(1081, 1.0 + i / 1000, dtype=np.float32)
         expected[i % 1081] = np.nan
         np.testing.assert_array_equal(scan.ranges_m, expected)
-        assert scan.angles[0] == np.float32(-2.3562)
+        # The exact table (the geometry record): an even spread from the first to the last
+        # angle, what a reader without it would make, differs in 100-odd of them.
+        np.testing.assert_array_equal(scan.angles, ANGLES)
     assert sum(isinstance(r.message, Pose) for r in got) == len(scans)
     # What Foxglove draws is recovered too: the statics and a transform per pose.
     drawn = _topics_of_recovered_messages(path)
