@@ -43,7 +43,7 @@ from automata.control.teleop import CollectStep
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
 from automata.planning.route import Route, load_route
 from automata.record import schema
-from automata.runtime.assembly import Assembly, RecorderSettings, open_recorder
+from automata.runtime.assembly import Assembly, RecorderSettings, drawn_statics, open_recorder
 
 SCAN_HZ: Final = 40  # the UST-10LX sweeps at 40 Hz
 POSE_HZ: Final = 40  # the localizer's output rate on the car
@@ -462,7 +462,7 @@ def run_collection(
         queue_size=_RECORD_QUEUE,
         flush_interval=_RECORD_FLUSH_S,
     )
-    writer = open_recorder(cfg, "collect", settings, route)
+    writer = open_recorder(cfg, "collect", settings, drawn_statics(cfg, route))
     assembly = Assembly(step_fn, writer, settings.topics)
     h = schedule.physics_ns / 1e9
     end = minutes * 60.0

@@ -72,6 +72,11 @@ def _yaw(theta: float) -> fm.Quaternion:
     return fm.Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2.0), w=math.cos(theta / 2.0))
 
 
+def _at_origin() -> fm.Pose:
+    """No offset from the frame: a primitive drawn where its points say."""
+    return fm.Pose(position=fm.Vector3(), orientation=_yaw(0.0))
+
+
 def laser_scan(scan: Scan) -> fm.LaserScan:
     """The scan in the laser frame. Ranges are float32 made float64: exact both ways; the
     angles are only first and last (the recorder keeps the exact table beside it)."""
@@ -80,7 +85,7 @@ def laser_scan(scan: Scan) -> fm.LaserScan:
     return fm.LaserScan(
         timestamp=timestamp(scan.t_host_ns),
         frame_id=FRAME_LASER,
-        pose=fm.Pose(position=fm.Vector3(), orientation=_yaw(0.0)),
+        pose=_at_origin(),
         start_angle=first,
         end_angle=last,
         ranges=scan.ranges_m.tolist(),  # float32 -> Python float is exact
@@ -147,7 +152,7 @@ def route_scene(route: Route) -> fm.SceneUpdate:
     points = [fm.Point3(x=float(x), y=float(y), z=0.0) for x, y in route.points]
     line = fm.LinePrimitive(
         type=fm.LinePrimitiveLineType.LineStrip,
-        pose=fm.Pose(position=fm.Vector3(), orientation=_yaw(0.0)),
+        pose=_at_origin(),
         thickness=0.05,
         scale_invariant=False,
         points=points,
@@ -169,7 +174,7 @@ def _arc(curvature: float, length: float, color: fm.Color) -> fm.LinePrimitive:
     step = max(length, 0.0) / (_ARC_POINTS - 1)
     return fm.LinePrimitive(
         type=fm.LinePrimitiveLineType.LineStrip,
-        pose=fm.Pose(position=fm.Vector3(), orientation=_yaw(0.0)),
+        pose=_at_origin(),
         thickness=0.04,
         scale_invariant=False,
         points=[_arc_point(curvature, i * step) for i in range(_ARC_POINTS)],

@@ -180,10 +180,13 @@ def drawn_statics(cfg: Config, route: Route | None) -> list[tuple[str, Message]]
 
 
 def open_recorder(
-    cfg: Config, mode: Mode, settings: RecorderSettings, route: Route | None = None
+    cfg: Config,
+    mode: Mode,
+    settings: RecorderSettings,
+    statics: Sequence[tuple[str, Message]] = (),
 ) -> RecordingWriter:
     """The recorder of ``record.directory``, its files starting with the config and the mode,
-    and what is drawn at all times (the car, its laser, ``route``)."""
+    and what is drawn at all times (``drawn_statics``)."""
     rec = cfg.record
     return RecordingWriter(
         rec.directory,
@@ -195,7 +198,7 @@ def open_recorder(
         else settings.rotate_seconds,
         queue_size=settings.queue_size,
         flush_interval=settings.flush_interval,
-        statics=drawn_statics(cfg, route),
+        statics=statics,
     )
 
 
@@ -215,7 +218,7 @@ def assemble(
     statics = drawn_statics(cfg, route)
     if recording is None:
         return Assembly(step_fn, None, statics=statics)
-    recorder = open_recorder(cfg, mode, recording, route)
+    recorder = open_recorder(cfg, mode, recording, statics)
     return Assembly(step_fn, recorder, recording.topics, statics)
 
 

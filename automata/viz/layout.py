@@ -118,23 +118,30 @@ def _supervisor_panel() -> fl.StateTransitionsPanel:
             for s, c in _STATE_COLORS.items()
         ]
     )
+    return _state_rows(
+        "Supervisor",
+        [
+            fl.StateTransitionsSeries(
+                value=_path(sup, "state"), label="state", custom_states=states
+            ),
+            # The first reason names the stop; the Devices tab shows the whole record.
+            fl.StateTransitionsSeries(value=_path(sup, "reasons[0]"), label="reason"),
+            fl.StateTransitionsSeries(value=_path(sup, "limits[0]"), label="limit"),
+            fl.StateTransitionsSeries(value=_path(sup, "source"), label="source"),
+            fl.StateTransitionsSeries(value=_path(sup, "fallback"), label="fallback"),
+            fl.StateTransitionsSeries(value=_path(sup, "autonomous"), label="autonomous"),
+        ],
+    )
+
+
+def _state_rows(title: str, rows: list[fl.StateTransitionsSeries]) -> fl.StateTransitionsPanel:
     return fl.StateTransitionsPanel(
-        title="Supervisor",
+        title=title,
         config=fl.StateTransitionsConfig(
-            is_synced=True,
+            is_synced=True,  # one time axis with the plots
             show_legend=True,
             x_axis_display_method="relative",
-            paths=[
-                fl.StateTransitionsSeries(
-                    value=_path(sup, "state"), label="state", custom_states=states
-                ),
-                # The first reason names the stop; the Devices tab shows the whole record.
-                fl.StateTransitionsSeries(value=_path(sup, "reasons[0]"), label="reason"),
-                fl.StateTransitionsSeries(value=_path(sup, "limits[0]"), label="limit"),
-                fl.StateTransitionsSeries(value=_path(sup, "source"), label="source"),
-                fl.StateTransitionsSeries(value=_path(sup, "fallback"), label="fallback"),
-                fl.StateTransitionsSeries(value=_path(sup, "autonomous"), label="autonomous"),
-            ],
+            paths=rows,
         ),
     )
 
@@ -196,17 +203,12 @@ def _control_tab() -> fl.TabItem:
 
 def _collect_tab() -> fl.TabItem:
     col = schema.TOPIC_COLLECT
-    events = fl.StateTransitionsPanel(
-        title="Collector",
-        config=fl.StateTransitionsConfig(
-            is_synced=True,
-            show_legend=True,
-            x_axis_display_method="relative",
-            paths=[
-                fl.StateTransitionsSeries(value=_path(col, "drive"), label="drive"),
-                fl.StateTransitionsSeries(value=_path(col, "events[0]"), label="event"),
-            ],
-        ),
+    events = _state_rows(
+        "Collector",
+        [
+            fl.StateTransitionsSeries(value=_path(col, "drive"), label="drive"),
+            fl.StateTransitionsSeries(value=_path(col, "events[0]"), label="event"),
+        ],
     )
     final = schema.TOPIC_COMMAND_FINAL
     speed = _plot(
