@@ -300,8 +300,10 @@ def run_lap(
             odom = sim.odometry()
         if due_pose:
             pose = sim.pose()
+            assembly.pose(pose)
         if due_scan:
             scan = sim.scan()
+            assembly.scan(scan)
         if due_control:
             result = assembly.step(StepInputs(imu, pose, scan, odom), sim.now_ns)
             command = result.final.command
@@ -493,9 +495,10 @@ def run_collection(
                 assembly.record(schema.TOPIC_ODOM, odom)
             if due_pose:
                 pose = sim.pose()
-                assembly.record(schema.TOPIC_POSE, pose)
+                assembly.pose(pose)
             if due_scan:
                 scan = sim.scan()
+                assembly.scan(scan)
             if due_control:
                 inputs = StepInputs(imu=imu, pose=pose, scan=scan, odometry=odom)
                 result = assembly.step(inputs, now)

@@ -11,6 +11,8 @@ progress along the route, the previous command, the supervisor's latches).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from automata.config import Config, route_file
 from automata.control.ikd import IkdPolicy
 from automata.control.imu_window import ImuWindow
@@ -21,14 +23,34 @@ from automata.control.supervisor import (
     SupervisorInputs,
     monitored_inputs,
 )
-from automata.messages import ImuSample
-from automata.planning.baseline import Baseline
+from automata.messages import ImuSample, Pose, Scan
+from automata.planning.baseline import Baseline, BaselineDecision
 from automata.planning.lidar_blind import LidarBlindness
 from automata.planning.route import Progress, Route, Tracker, load_route
 
 # Farther than this from the path, the pose (or the car) is not where the route assumes:
 # the carrot would pull across a wall. Half a corridor plus the car: stop and say why.
 LOST_CROSS_TRACK_M = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """What a step derives without its IMU packet: rho, the carrot and u_B, from the pose,
+    the scan, the progress it started from and the speed it continues from. Valid for a
+    step that sees the same four (``for_step``), which it then uses as its own."""
+
+    pose: Pose
+    scan: Scan | None
+    start: Progress | None  # the tracker's progress before
+    speed: float
+    progress: Progress
+    lost: bool
+    decision: BaselineDecision
+
+    def for_step(self, pose: Pose, scan: Scan | None, start: Progress | None, speed: float) -> bool:
+        return (
+            pose is self.pose and scan is self.scan and start is self.start and speed == self.speed
+        )
 
 
 class Controller:
@@ -55,6 +77,11 @@ class Controller:
         # own last u_B, not from the model's corrected command (which already asks for more
         # than the desired speed on slippery ground and would ratchet the plan upwards).
         self._desired_speed = 0.0
+        # The newest pose and scan seen as they arrived, and the plan made from them then:
+        # the step that the next IMU packet wakes only checks it is still its own.
+        self._pose: Pose | None = None
+        self._scan: Scan | None = None
+        self._ahead: _Plan | None = None
 
     @classmethod
     def from_config(cls, cfg: Config, route: Route | None = None) -> Controller:
@@ -81,24 +108,55 @@ class Controller:
         """Into the policy's IMU window: the model reads the last half second of them."""
         self.window.push(sample)
 
+    def scan(self, scan: Scan) -> None:
+        """A new scan: its free paths, its blindness check and, with a pose, the next step's
+        plan, now."""
+        self._scan = scan
+        self.baseline.free_paths(scan)
+        self.blindness.blind(scan)
+        self._plan_ahead()
+
+    def pose(self, pose: Pose) -> None:
+        """A new pose: the next step's plan, now."""
+        self._pose = pose
+        self._plan_ahead()
+
+    def _plan_ahead(self) -> None:
+        if self._pose is not None:
+            self._ahead = self._plan(self._pose, self._scan)
+
+    def _plan(self, pose: Pose, scan: Scan | None) -> _Plan:
+        """rho, the carrot and u_B for the next step, the tracker not moved."""
+        start = self.tracker.progress
+        speed = self._continued_speed()
+        ahead = self._ahead
+        if ahead is not None and ahead.for_step(pose, scan, start, speed):
+            return ahead
+        progress = self.tracker.project(pose.x, pose.y)
+        decision = self.baseline.decide(
+            pose,
+            self.tracker.route.carrot(progress, self.tracker.carrot_distance),
+            speed=speed,
+            scan=scan,
+            remaining=self.tracker.route.remaining(progress),
+        )
+        lost = abs(progress.cross_track) > LOST_CROSS_TRACK_M
+        return _Plan(pose, scan, start, speed, progress, lost, decision)
+
+    def _continued_speed(self) -> float:
+        """Driving: continue the plan; stopped or ramping down: start from what the car does."""
+        last = self.supervisor.last_output
+        return self._desired_speed if last.autonomous else last.command.speed
+
     def step(self, inputs: StepInputs, now_ns: int) -> StepResult:
         """One control period. The IMU window must already hold the samples up to ``now_ns``."""
         pose = inputs.pose
         decision = policy_out = progress = None
         lost = False
         if pose is not None:
-            progress = self.tracker.update(pose.x, pose.y)
-            lost = abs(progress.cross_track) > LOST_CROSS_TRACK_M
-            last = self.supervisor.last_output
-            # Driving: continue the plan; stopped or ramping down: start from what the car does.
-            speed = self._desired_speed if last.autonomous else last.command.speed
-            decision = self.baseline.decide(
-                pose,
-                self.tracker.carrot(),
-                speed=speed,
-                scan=inputs.scan,
-                remaining=self.route.remaining(progress),
-            )
+            plan = self._plan(pose, inputs.scan)
+            self.tracker.accept(plan.progress)
+            progress, lost, decision = plan.progress, plan.lost, plan.decision
             self._desired_speed = decision.command.speed
             policy_out = self.policy.command(decision.command, self.window, now_ns)
         final = self.supervisor.step(

@@ -3,8 +3,11 @@
 Two steps implement it: ``Controller`` (`automata run`: the route, the baseline, the IKD
 policy) and ``CollectStep`` (`automata collect`: the joystick, random or route driver). Both
 end in the supervisor, the only path to the motor. Whoever runs a step feeds it each IMU
-sample as it arrives (``imu``), then calls ``step`` with the newest of everything; nothing
-else about the step is known to the runtime, the fast mode or the status line.
+sample, scan and pose as they arrive (``imu``, ``scan``, ``pose``), then calls ``step`` with
+the newest of everything; nothing else about the step is known to the runtime, the fast mode
+or the status line. What a step computes from a scan or a pose as it arrives is what the step
+would compute from them, so a step fed or not gives the same command; fed, the IMU packet
+that wakes it waits only for what needs that packet.
 """
 
 from __future__ import annotations
@@ -46,6 +49,12 @@ class ControlStep(Protocol):
 
     def imu(self, sample: ImuSample) -> None:
         """One IMU sample, as it arrives (before the step that reads it)."""
+
+    def scan(self, scan: Scan) -> None:
+        """A scan, as it arrives (the arcs' free paths, the blindness check, a plan)."""
+
+    def pose(self, pose: Pose) -> None:
+        """A pose, as it arrives (the next step's plan, from it and the newest scan)."""
 
     def step(self, inputs: StepInputs, now_ns: int) -> StepResult:
         """One control period: the supervised command and how it was reached."""

@@ -22,7 +22,7 @@ from automata.control.random_collector import RandomCollector, RandomDriver
 from automata.control.route_collector import RouteCollector
 from automata.control.step import StepInputs, StepResult
 from automata.control.supervisor import Supervisor, SupervisorInputs, monitored_inputs
-from automata.messages import STOP, Command, ImuSample, JoystickState
+from automata.messages import STOP, Command, ImuSample, JoystickState, Pose, Scan
 from automata.planning.baseline import BaselineDecision
 from automata.planning.lidar_blind import LidarBlindness
 from automata.planning.route import Progress, Route, load_route
@@ -91,6 +91,17 @@ class CollectStep:
 
     def imu(self, sample: ImuSample) -> None:
         """Nothing: no collector reads the IMU beyond the newest sample (the supervisor's)."""
+
+    def scan(self, scan: Scan) -> None:
+        """The automatic drives' free paths and blindness check of the new scan, ahead of the
+        step (nothing for the joystick)."""
+        collector = self.random or self.route
+        if collector is not None and self.blindness is not None:
+            collector.baseline.free_paths(scan)
+            self.blindness.blind(scan)
+
+    def pose(self, pose: Pose) -> None:
+        """Nothing: the drives' plans draw random numbers, which only the step may do."""
 
     def status(self, last: StepResult | None) -> str:
         """The drive, this step's events and the session's interventions ("" for joystick)."""

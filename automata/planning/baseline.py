@@ -89,9 +89,11 @@ class Baseline:
     """f_B+ for one car. Pure: every input is an argument; it keeps only precomputed geometry."""
 
     __slots__ = (
+        "_free",
         "_free_path",
         "_points",
         "_radius",
+        "_scan",
         "_sign",
         "_straighter",
         "curvatures",
@@ -130,6 +132,10 @@ class Baseline:
             horizon=self.horizon,
         )
         self._points = ScanPoints(mount_x)
+        # The newest scan's free paths: a scan is an immutable value, and the runtime asks for
+        # them when it arrives (``Controller.scan``), off the path from IMU packet to command.
+        self._scan: Scan | None = None
+        self._free: F64 = np.empty(0)
 
     @property
     def envelope(self) -> Footprint:
@@ -141,10 +147,17 @@ class Baseline:
         return self.stop_margin + speed * self.dt + stopping_distance(speed, self.max_decel)
 
     def free_paths(self, scan: Scan | None) -> F64:
-        """Free path (m, capped at ``horizon``) of every sampled arc; all free without a scan."""
+        """Free path (m, capped at ``horizon``) of every sampled arc; all free without a scan.
+
+        Computed once per scan (the newest is kept): read-only, shared by every caller.
+        """
         if scan is None:
             return np.full(self.curvatures.size, self.horizon)
-        return self._free_path.compute(*self._points.of(scan))
+        if scan is not self._scan:
+            free = self._free_path.compute(*self._points.of(scan))
+            free.flags.writeable = False
+            self._scan, self._free = scan, free
+        return self._free
 
     def miss_distances(self, carrot_x: float, carrot_y: float) -> F64:
         """How close each arc passes the carrot (base frame), over the arc length reaching it."""

@@ -121,7 +121,7 @@ def failed_fraction(ranges_m: npt.ArrayLike, in_sector: npt.NDArray[np.bool_]) -
 class LidarBlindness:
     """The blindness check of one car: its forward sector and the share that is a stop."""
 
-    __slots__ = ("_angles", "_mask", "max_fraction", "sector")
+    __slots__ = ("_angles", "_blind", "_mask", "_scan", "max_fraction", "sector")
 
     def __init__(self, sector: ForwardSector, max_fraction: float) -> None:
         """``max_fraction``: a scan with more of the sector failed than this is blind."""
@@ -131,6 +131,8 @@ class LidarBlindness:
         self.max_fraction = max_fraction
         self._angles: npt.NDArray[np.float32] | None = None
         self._mask: npt.NDArray[np.bool_] = np.zeros(0, dtype=np.bool_)
+        self._scan: Scan | None = None  # the newest scan judged, and its answer
+        self._blind = False
 
     @classmethod
     def for_baseline(
@@ -155,5 +157,10 @@ class LidarBlindness:
         return failed_fraction(scan.ranges_m, self._mask)
 
     def blind(self, scan: Scan | None) -> bool:
-        """Whether ``scan`` is blind ahead; no scan is not blind (staleness covers that)."""
-        return scan is not None and self.fraction(scan) > self.max_fraction
+        """Whether ``scan`` is blind ahead; no scan is not blind (staleness covers that).
+        Judged once per scan (the runtime asks when it arrives, ``Controller.scan``)."""
+        if scan is None:
+            return False
+        if scan is not self._scan:
+            self._scan, self._blind = scan, self.fraction(scan) > self.max_fraction
+        return self._blind

@@ -287,11 +287,19 @@ class Tracker:
 
     def update(self, x: float, y: float) -> Progress:
         """Project the car's position: globally the first time, in the window afterwards."""
-        if self._progress is None:
-            self._progress = self.route.locate(x, y)
-        else:
-            self._progress = self.route.advance(self._progress, x, y, self.search_window)
+        self._progress = self.project(x, y)
         return self._progress
+
+    def project(self, x: float, y: float) -> Progress:
+        """What ``update`` would return, without moving: to plan ahead of the step that
+        commits it (``accept``)."""
+        if self._progress is None:
+            return self.route.locate(x, y)
+        return self.route.advance(self._progress, x, y, self.search_window)
+
+    def accept(self, progress: Progress) -> None:
+        """Move to ``progress``, a ``project`` of the current progress: the update it planned."""
+        self._progress = progress
 
     def carrot(self) -> PathPoint:
         """Pi(rho(x) + Delta) for the latest progress."""

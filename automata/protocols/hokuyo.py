@@ -38,12 +38,12 @@ import numpy.typing as npt
 
 from automata.messages import Scan
 from automata.protocols.machine import (
+    DecoderWatch,
     Fault,
     Lost,
     LostReason,
     Output,
     Streaming,
-    decoder_faults,
     s_to_ns,
 )
 from firmware_protocol import scip
@@ -292,6 +292,8 @@ class HokuyoSession:
         self._stream = stream
         self._address = address
         self._decoder = scip.Decoder()
+        # Stray blank lines are dropped bytes too: only rejected blocks are errors.
+        self._rejects = DecoderWatch(self._decoder.stats, dropped=None)
         self._awaiting: str | None = None  # the echo of the request in flight
         self._deadline: int | None = None
         self._waiting_for = ""  # what the deadline is for, as Lost says it
@@ -326,10 +328,8 @@ class HokuyoSession:
     def receive(self, data: bytes, now: int) -> Output[HokuyoEvent]:
         if self._over:
             return Output()
-        before = self._decoder.stats.copy()
         items = self._decoder.feed(data)
-        # Stray blank lines are dropped bytes too: only rejected blocks are errors.
-        events: _Events = list(decoder_faults(before, self._decoder.stats, dropped=None))
+        events: _Events = list(self._rejects.faults(self._decoder.stats))
         send = b""
         for item in items:
             if self._awaiting is None:

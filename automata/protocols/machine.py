@@ -18,6 +18,7 @@ from firmware_protocol.stream import DecoderStats
 
 __all__ = [
     "NOTHING",
+    "DecoderWatch",
     "Fault",
     "Lost",
     "LostReason",
@@ -89,6 +90,29 @@ class Machine(Protocol[E]):
     def next_deadline(self) -> int | None:
         """When ``tick`` must next be called, or None if only bytes can change anything."""
         ...
+
+
+class DecoderWatch:
+    """A decoder's rejects since the last look, as faults (``decoder_faults``), read after
+    every ``feed``. The counts are compared first and the stats copied only when they moved:
+    a machine looks at every chunk (the VN-100's 200 a second), nearly all of them clean."""
+
+    __slots__ = ("_dropped", "_rejected", "_seen")
+
+    def __init__(self, stats: DecoderStats, *, dropped: str | None) -> None:
+        """``stats``: the decoder's, as the session starts; ``dropped``: as ``decoder_faults``."""
+        self._dropped = dropped
+        self._seen = stats.copy()
+        self._rejected = stats.rejects.total()
+
+    def faults(self, stats: DecoderStats) -> list[Fault]:
+        """What ``stats`` rejected and dropped since the last call (or the start)."""
+        rejected = stats.rejects.total()
+        if rejected == self._rejected and stats.dropped_bytes == self._seen.dropped_bytes:
+            return []
+        faults = decoder_faults(self._seen, stats, dropped=self._dropped)
+        self._seen, self._rejected = stats.copy(), rejected
+        return faults
 
 
 def decoder_faults(

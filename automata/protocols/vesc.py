@@ -34,12 +34,12 @@ from enum import Enum, auto
 from typing import Final, TypeAlias
 
 from automata.protocols.machine import (
+    DecoderWatch,
     Fault,
     Lost,
     LostReason,
     Output,
     Streaming,
-    decoder_faults,
     s_to_ns,
 )
 from firmware_protocol import vesc as codec
@@ -245,6 +245,7 @@ class VescSession:
         self.settings = settings
         self.commands = commands
         self.decoder = codec.Decoder("host")
+        self._rejects = DecoderWatch(self.decoder.stats, dropped=DROPPED_BYTES)
         self.firmware = codec.DEFAULT_FIRMWARE  # what commands are encoded for, until FW_VERSION
         self.overruns = 0  # schedule ticks skipped because tick() came late
         self._telemetry_timeout_ns = s_to_ns(settings.telemetry_timeout_s)
@@ -265,12 +266,11 @@ class VescSession:
         return Output(send=self._ask(request, FW_VERSION_ATTEMPTS, FW_VERSION_TIMEOUT_S, now))
 
     def receive(self, data: bytes, now: int) -> Output[VescEvent]:
-        before = self.decoder.stats.copy()
         events: list[VescEvent | Fault | Lost] = []
         send = b""
         for msg in self.decoder.feed(data):
             send += self._on_message(msg, now, events)
-        events += decoder_faults(before, self.decoder.stats, dropped=DROPPED_BYTES)
+        events += self._rejects.faults(self.decoder.stats)
         return Output(send, tuple(events))
 
     def tick(self, now: int) -> Output[VescEvent]:

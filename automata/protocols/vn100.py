@@ -35,12 +35,12 @@ from typing import TypeAlias
 
 from automata.messages import ImuSample, Vec3
 from automata.protocols.machine import (
+    DecoderWatch,
     Fault,
     Lost,
     LostReason,
     Output,
     Streaming,
-    decoder_faults,
     s_to_ns,
 )
 from firmware_protocol import ProtocolError
@@ -170,6 +170,7 @@ class Vn100Session:
         self._stall_ns = s_to_ns(self.stall_timeout_s)
         self._reply_ns = s_to_ns(REPLY_TIMEOUT_S)
         self._decoder = vn.Decoder()
+        self._rejects = DecoderWatch(self._decoder.stats, dropped=GARBAGE)
         self._steps = () if output is None else _configure_steps(output)
         self._step = 0
         self._sent_at = 0  # when the current step's request went out
@@ -194,9 +195,8 @@ class Vn100Session:
     def receive(self, data: bytes, now: int) -> Output[Vn100Event]:
         if self._lost:
             return _NOTHING
-        before = self._decoder.stats.copy()
         messages = self._decoder.feed(data)
-        events: _Events = list(decoder_faults(before, self._decoder.stats, dropped=GARBAGE))
+        events: _Events = list(self._rejects.faults(self._decoder.stats))
         send = b""
         i = 0
         while not self._streaming and i < len(messages):

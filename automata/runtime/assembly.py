@@ -3,11 +3,13 @@
 `automata run` and `automata collect` (and so the wire bench, which runs them over its fake
 devices) build the car's drivers and attach an assembly to them (``onboard``); the fast mode
 feeds the same assembly the simulator's samples on its virtual clock. Either way an IMU
-sample reaches the step (its window) and the sinks by ``Assembly.imu``, the other sensors
-the sinks by ``Assembly.record``, and each step's records are put by ``Assembly.step``: the
-wiring exists once. The sinks are the recorder and, with ``viz.enabled``, the live view
-(``automata.viz.live``, shown by the runtime once it listens). On the car, with
-``lidar.republish``, every scan is also sent on to ROS (``Assembly.republisher``,
+sample reaches the step (its window) and the sinks by ``Assembly.imu``, a scan or a pose the
+step (what it plans from them ahead of the IMU packet) and the sinks by ``Assembly.scan`` and
+``Assembly.pose``, the other sensors the sinks by ``Assembly.record``, and each step's records
+are put by
+``Assembly.step``: the wiring exists once. The sinks are the recorder and, with
+``viz.enabled``, the live view (``automata.viz.live``, shown by the runtime once it listens).
+On the car, with ``lidar.republish``, every scan is also sent on to ROS (``Assembly.republisher``,
 ``automata.runtime.scan_share``).
 """
 
@@ -26,7 +28,7 @@ from automata.control.controller import Controller
 from automata.control.step import ControlStep, StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.drivers.car_devices import CarDevices
-from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan
+from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.planning.route import Route, load_route
 from automata.record import schema
 from automata.record.codec import Message
@@ -95,6 +97,16 @@ class Assembly:
         self.step_fn.imu(sample)
         self.record(schema.TOPIC_IMU, sample)
 
+    def scan(self, scan: Scan) -> None:
+        """A scan as it arrives: put, then into the step (what it plans from it, now)."""
+        self.record(schema.TOPIC_SCAN, scan)
+        self.step_fn.scan(scan)
+
+    def pose(self, pose: Pose) -> None:
+        """A pose as it arrives: put, then into the step (what it plans from it, now)."""
+        self.record(schema.TOPIC_POSE, pose)
+        self.step_fn.pose(pose)
+
     def record(self, topic: str, sample: Sample) -> None:
         """A sensor sample at its host stamp: recorded if its topic is kept, and shown."""
         if self.recorder is not None and topic in self._topics:
@@ -102,21 +114,26 @@ class Assembly:
         if self.view is not None:
             self.view.put(topic, sample.t_host_ns, sample)
 
-    def step(self, inputs: StepInputs, now_ns: int) -> StepResult:
-        """One control period, put (u_B, the final command, the supervisor's state, the plan)."""
+    def step(
+        self, inputs: StepInputs, now_ns: int, send: Callable[[Command], None] | None = None
+    ) -> StepResult:
+        """One control period: its command handed to ``send`` (the VESC) the moment it is
+        known, then the period put (u_B, the final command, the supervisor's state, the plan)."""
         result = self.step_fn.step(inputs, now_ns)
+        if send is not None:
+            send(result.final.command)
         if self._step_sink is not None:
             record_step(self._step_sink, result, now_ns)
         return result
 
     def attach(self, devices: CarDevices, lidar: LidarConfig | None = None) -> None:
-        """Listen to the drivers' topics: the IMU into the step, every topic to the sinks
-        (a view may be shown later), and with ``lidar.republish`` in ``lidar`` every scan
-        sent on to ROS (last: after the recorder has it)."""
+        """Listen to the drivers' topics: the IMU, the scans and the poses into the step, every
+        topic to the sinks (a view may be shown later), and with ``lidar.republish`` in
+        ``lidar`` every scan sent on to ROS (last: after the recorder has it)."""
         devices.imu.topic.add_listener(self.imu)
+        devices.lidar.topic.add_listener(self.scan)
+        devices.localization.topic.add_listener(self.pose)
         for name, topic in (
-            (schema.TOPIC_SCAN, devices.lidar.topic),
-            (schema.TOPIC_POSE, devices.localization.topic),
             (schema.TOPIC_ODOM, devices.vesc.topic),
             (schema.TOPIC_JOYSTICK, devices.joystick.topic),
         ):

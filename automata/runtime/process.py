@@ -35,7 +35,7 @@ from automata import exit_codes
 from automata.config import Config
 from automata.control.step import StepInputs, StepResult
 from automata.drivers.bounded import set_done, until_done
-from automata.messages import ImuSample
+from automata.messages import Command, ImuSample
 from automata.record.errors import RecordError
 from automata.runtime import status
 from automata.runtime.assembly import Mode, onboard
@@ -258,12 +258,14 @@ class Runtime:
             set_done(self._beat_waiter)
 
     def step_once(self, now_ns: int) -> StepResult:
-        result = self.assembly.step(self.inputs(), now_ns)
+        result = self.assembly.step(self.inputs(), now_ns, self._send)
         cmd = result.final.command
-        self.devices.vesc.set_command(cmd.speed, cmd.curvature)
         self.latency.command(now_ns, cmd.speed, cmd.curvature)
         self.loop_stats.stepped(now_ns, result)
         return result
+
+    def _send(self, command: Command) -> None:
+        self.devices.vesc.set_command(command.speed, command.curvature)
 
     # --- status, readiness, watchdog ------------------------------------------------------
 

@@ -17,11 +17,13 @@ from automata.config import Config, ConfigError, load, shipped
 from automata.control.controller import Controller
 from automata.control.step import StepInputs
 from automata.control.teleop import CollectStep
+from automata.drivers.car_devices import CarDevices
 from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.record import schema
 from automata.record.reader import RecordingReader, read_info
 from automata.runtime.assembly import (
     SENSOR_TOPICS,
+    Assembly,
     RecorderSettings,
     assemble,
     collect_seed,
@@ -138,3 +140,34 @@ def test_recording_off_in_the_config_the_drivers_feed_the_step_alone(cfg: Config
     assert assembly.recorder is None
     devices.imu.topic.publish(samples(1)[0])  # no recorder to reach: nothing raises
     assert not list(cfg.record.directory.iterdir())
+
+
+class Heard:
+    """A step that notes what reaches it, in order."""
+
+    def __init__(self) -> None:
+        self.heard: list[tuple[str, object]] = []
+
+    def imu(self, sample: ImuSample) -> None:
+        self.heard.append(("imu", sample))
+
+    def scan(self, scan: Scan) -> None:
+        self.heard.append(("scan", scan))
+
+    def pose(self, pose: Pose) -> None:
+        self.heard.append(("pose", pose))
+
+
+def test_attached_each_imu_sample_scan_and_pose_reaches_the_step_as_it_arrives(
+    cfg: Config,
+) -> None:
+    devices = CarDevices.from_config(cfg, clock=lambda: T0)
+    step = Heard()
+    Assembly(step, None).attach(devices)  # type: ignore[arg-type]
+    imu, odom, pose, scan, joy = samples(1)
+    devices.lidar.topic.publish(scan)
+    devices.imu.topic.publish(imu)
+    devices.localization.topic.publish(pose)
+    devices.vesc.topic.publish(odom)  # the step reads these at its own time only
+    devices.joystick.topic.publish(joy)
+    assert step.heard == [("scan", scan), ("imu", imu), ("pose", pose)]
