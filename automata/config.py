@@ -118,8 +118,10 @@ class VescConfig:
 
     port: str = _text("/dev/vesc")
     baud: int = _num(115200, 9600, 2000000)
-    # The setters also feed the firmware's 1000 ms watchdog (MIN_COMMAND_RATE_HZ).
-    command_rate_hz: float = _num(50.0, MIN_COMMAND_RATE_HZ, 1000.0)
+    # The keepalive: the newest command again once none went out for 1/command_rate_hz, which
+    # feeds the firmware's 1000 ms watchdog (MIN_COMMAND_RATE_HZ) when the loop is late. Under
+    # the control rate it repeats nothing while the loop keeps time (see ``warnings``).
+    command_rate_hz: float = _num(25.0, MIN_COMMAND_RATE_HZ, 1000.0)
     poll_rate_hz: float = _num(50.0, 1.0, 1000.0)
     brake_current_a: float = _num(20.0, 0.0, 100.0)
     required: bool = True
@@ -563,6 +565,16 @@ def warnings(cfg: Config) -> tuple[Problem, ...]:
                 f"{viz.host!r} is not loopback: anyone on that network can open the live view "
                 "and watch the car (read-only), and every viewer adds to the car's CPU load "
                 "(watch through an ssh tunnel to 127.0.0.1 instead)",
+            )
+        )
+    if cfg.vesc.command_rate_hz > cfg.controller.rate_hz:
+        out.append(
+            Problem(
+                "vesc.command_rate_hz",
+                f"{cfg.vesc.command_rate_hz:g} Hz is over controller.rate_hz "
+                f"{cfg.controller.rate_hz:g}: the keepalive repeats every command before the "
+                "next step writes its own (twice the frames, nothing gained); at or under the "
+                "control rate it fires only when the loop is late",
             )
         )
     out.extend(operator_link_warnings(cfg))

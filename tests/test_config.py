@@ -667,6 +667,13 @@ def test_warnings_name_the_key(raw: object, key: str, words: str) -> None:
     assert words in warning.message
 
 
+def test_a_keepalive_faster_than_the_control_loop_warns() -> None:
+    assert not [w for w in config.warnings(config.from_dict({})) if w.key.startswith("vesc.")]
+    fast = config.from_dict({"vesc": {"command_rate_hz": 50}, "controller": {"rate_hz": 40}})
+    (warning,) = [w for w in config.warnings(fast) if w.key == "vesc.command_rate_hz"]
+    assert "controller.rate_hz 40" in warning.message
+
+
 def test_stamp_age_off_loopback_warns_about_the_senders_clock() -> None:
     cfg = config.from_dict({"localization": {"bind_host": "0.0.0.0", "age_from": "stamp"}})
     keys = [w.key for w in _input_warnings(cfg)]

@@ -14,7 +14,7 @@ imu:
 vesc:
   port: /dev/vesc           # udev symlink to the VESC's USB-CDC port
   baud: 115200              # ignored by USB-CDC, used when wired to the UART
-  command_rate_hz: 50.0     # >= 20 Hz keeps the firmware's 1000 ms watchdog fed
+  command_rate_hz: 25.0     # keepalive after 40 ms without a command; >= 20 Hz feeds the firmware
   poll_rate_hz: 50.0        # GET_VALUES rate: wheel odometry for recording and staleness
   brake_current_a: 20.0     # current used to hold the car once stopped (e-stop, shutdown)
   required: true            # the motor controller is the car
