@@ -2,7 +2,7 @@
 wire, what clocks the loop, step time, jitter, CPU; quiet and beside a CPU hog.
 
     .venv/bin/python benchmarks/runtime_latency.py [--seconds N] [--quick] [--hog both|off|only]
-        [--before CHECKOUT | --viewer] [--json]
+        [--before CHECKOUT | --viewer] [--nice N] [--json]
 
 The process runs in learned mode at the car's rates (200 Hz IMU, 40 Hz scans and poses,
 40 Hz control, the VESC keepalive at 50 Hz, recording on) against the fakes of
@@ -25,6 +25,10 @@ baseline always asks to drive, and the VESC's ERPM follows its command.
 - CPU hog: the same with a busy-looping subprocess competing for the CPU (``--hog``).
 - cpu: the process's user + system time over the measured span (/proc/PID/stat), as a
   percentage of one core.
+- nice: the process runs at the niceness of the car's unit (``Nice=`` in
+  systemd/automata.service, -5), as systemd starts it on the car; ``--nice N`` to change it
+  (negative needs root: the table shows the niceness the process got). The hog and the fakes
+  run at this process's own (0).
 
 ``--before CHECKOUT`` runs the same phases first with the runtime of another checkout (its
 ``automata`` package on PYTHONPATH, e.g. /work/main; the fakes stay this checkout's) and
@@ -52,6 +56,7 @@ import itertools
 import json
 import math
 import os
+import re
 import select
 import signal
 import subprocess
@@ -78,6 +83,7 @@ from automata.viz.live import CHANNELS
 from firmware_protocol import vesc as vesc_codec
 
 ROOT = Path(__file__).resolve().parents[1]
+UNIT = ROOT / "systemd" / "automata.service"
 sys.path.insert(0, str(ROOT / "tests" / "viz"))  # the Foxglove WebSocket client the tests use
 from foxglove_client import FoxgloveClient  # noqa: E402
 
@@ -187,6 +193,7 @@ class Phase:
     unmatched: int  # servo frames in the span that carried no marker (baseline steps)
     motor_intervals_ms: list[float]  # between successive motor frames on the wire
     command_intervals_ms: list[float]  # between frames carrying a new step's command
+    nice: int = 0  # the runtime's niceness, as the kernel had it
     viewer_rate: float = math.nan  # messages a second the viewer got
     viewer_cpu_percent: float = math.nan  # the viewer's process, once it is subscribed
 
@@ -332,6 +339,7 @@ def run_phase(
     extra: dict[str, str],
     runtime_from: Path | None = None,
     viewer: bool = False,
+    nice: int = 0,
 ) -> Phase:
     """One measured span; ``runtime_from``: run that checkout's runtime (PYTHONPATH);
     ``viewer``: with a viewer of every channel connected to the live view meanwhile."""
@@ -360,7 +368,9 @@ def run_phase(
         # From the other checkout's directory too: ``-m`` puts the working directory first.
         env = None if runtime_from is None else {"PYTHONPATH": str(runtime_from)}
         with (
-            RuntimeProcess("run", overrides, args=args, env=env, cwd=runtime_from) as proc,
+            RuntimeProcess(
+                "run", overrides, args=args, env=env, cwd=runtime_from, nice=nice
+            ) as proc,
             contextlib.ExitStack() as watching,
         ):
             url = proc.wait_for_line(VIZ_LINE, READY_TIMEOUT_S).group("url") if viewer else None
@@ -372,7 +382,7 @@ def run_phase(
             if hog:
                 hogger = subprocess.Popen([sys.executable, "-c", "while True: pass"])
             time.sleep(SETTLE_S)
-            t0, cpu0 = time.monotonic_ns(), proc.cpu_seconds()
+            t0, cpu0, niceness = time.monotonic_ns(), proc.cpu_seconds(), proc.niceness()
             time.sleep(seconds)
             t1, cpu1 = time.monotonic_ns(), proc.cpu_seconds()
             watching.close()  # the viewer leaves before the process stops
@@ -390,7 +400,7 @@ def run_phase(
     stats = json.loads(stats_path.read_text(encoding="utf-8"))
     cpu = 100.0 * (cpu1 - cpu0) / ((t1 - t0) / 1e9)
     rate, viewer_cpu = (watcher.rate, watcher.cpu_percent) if viewer else (math.nan, math.nan)
-    return Phase(latencies, stats, cpu, unmatched, motor, commands, rate, viewer_cpu)
+    return Phase(latencies, stats, cpu, unmatched, motor, commands, niceness, rate, viewer_cpu)
 
 
 def pct(values: list[float], q: float) -> float:
@@ -438,6 +448,7 @@ def rows(phase: Phase | None) -> list[tuple[str, float, bool]]:
         ("overruns", stat(phase, "overruns"), False),
         ("timer takeovers (switches)", stat(phase, "clock_switches"), False),
         ("CPU (% of one core)", phase.cpu_percent, False),
+        ("runtime niceness", phase.nice, False),
         ("viewer messages/s", phase.viewer_rate, False),
         ("viewer process CPU (%)", phase.viewer_cpu_percent, False),
     ]
@@ -468,6 +479,13 @@ def figures(run: Run, prefix: str = "") -> dict[str, float]:
     return {prefix + k: values[k] for k in KEYS}
 
 
+def unit_nice() -> int:
+    """The ``Nice=`` of the car's systemd unit (0 if it sets none)."""
+    text = UNIT.read_text(encoding="utf-8")
+    found = re.search(r"^Nice=(-?\d+)\s*$", text, re.MULTILINE)
+    return 0 if found is None else int(found.group(1))
+
+
 def measure(
     seconds: float,
     model: Path,
@@ -476,9 +494,10 @@ def measure(
     extra: dict[str, str],
     runtime_from: Path | None,
     viewer: bool = False,
+    nice: int = 0,
 ) -> Run:
     def phase(name: str, loaded: bool) -> Phase:
-        return run_phase(seconds, model, d / name, loaded, extra, runtime_from, viewer)
+        return run_phase(seconds, model, d / name, loaded, extra, runtime_from, viewer, nice)
 
     quiet = None if hog == "only" else phase("quiet", False)
     loaded = None if hog == "off" else phase("loaded", True)
@@ -556,6 +575,13 @@ def main() -> None:
         action="store_true",
         help="run each phase with no viewer and with one subscribed to everything; the ratio",
     )
+    parser.add_argument(
+        "--nice",
+        type=int,
+        default=unit_nice(),
+        metavar="N",
+        help=f"the runtime's niceness (default: the unit's Nice=, {unit_nice()})",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--viewer-of", metavar="URL", help=argparse.SUPPRESS)  # its process
     config.add_override_argument(parser)  # --set KEY=VALUE for the runtime, e.g. record.enabled
@@ -565,19 +591,23 @@ def main() -> None:
         return
     extra = {k: str(v) for k, v in config.overrides_from(args.overrides).items()}
     seconds = 5.0 if args.quick else args.seconds
+    nice = args.nice
     runs: list[tuple[str, Run]] = []
     with tempfile.TemporaryDirectory(prefix="runtime-latency-") as tmp:
         d = Path(tmp)
         model = marker_model(d / "marker.onnx")
         if args.before is not None:
-            before = measure(seconds, model, d / "before", args.hog, extra, args.before.resolve())
+            before = measure(
+                seconds, model, d / "before", args.hog, extra, args.before.resolve(), False, nice
+            )
             runs.append(("before", before))
         if args.viewer:
-            runs.append(("no viewer", measure(seconds, model, d / "none", args.hog, extra, None)))
+            none = measure(seconds, model, d / "none", args.hog, extra, None, False, nice)
+            runs.append(("no viewer", none))
         runs.append(
             (
                 "after" if args.before else "viewer" if args.viewer else "",
-                measure(seconds, model, d / "after", args.hog, extra, None, args.viewer),
+                measure(seconds, model, d / "after", args.hog, extra, None, args.viewer, nice),
             )
         )
 

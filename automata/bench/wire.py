@@ -441,7 +441,8 @@ class RuntimeProcess:
     supervise the child). Output (stdout and stderr, where the log goes) is read by a thread
     into ``lines``; ``wait_for_line`` waits for a pattern without polling. ``program`` is what
     the interpreter runs in place of ``-m automata.cli`` (a benchmark's profiling wrapper that
-    takes the same arguments).
+    takes the same arguments). ``nice``: the niceness to run it at (``nice -n``; negative needs
+    the privilege, as systemd's ``Nice=`` has), as the car's unit runs it.
     """
 
     def __init__(
@@ -454,8 +455,11 @@ class RuntimeProcess:
         args: Sequence[str] = (),
         cwd: str | Path | None = None,
         program: Sequence[str] = ("-m", "automata.cli"),
+        nice: int = 0,
     ) -> None:
         self.argv = [sys.executable, *program, command, "--config", str(config)]
+        if nice:
+            self.argv = ["nice", "-n", str(nice), *self.argv]
         for key, value in overrides.items():
             self.argv += ["--set", f"{key}={value}"]
         self.argv += list(args)
@@ -486,9 +490,16 @@ class RuntimeProcess:
 
     def cpu_seconds(self) -> float:
         """The child's user + system CPU time so far (Linux: /proc/PID/stat)."""
-        stat = Path(f"/proc/{self.pid}/stat").read_text(encoding="ascii")
-        fields = stat[stat.rindex(")") + 2 :].split()  # after the command name, which may hold ")"
+        fields = self._stat()
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    def niceness(self) -> int:
+        """The child's niceness as the kernel has it (Linux: /proc/PID/stat)."""
+        return int(self._stat()[16])
+
+    def _stat(self) -> list[str]:
+        stat = Path(f"/proc/{self.pid}/stat").read_text(encoding="ascii")
+        return stat[stat.rindex(")") + 2 :].split()  # after the command name, which may hold ")"
 
     def start(self) -> RuntimeProcess:
         self._proc = subprocess.Popen(
