@@ -4,9 +4,14 @@
 car's fast mode calls on its virtual clock: rho and the carrot on the route, the baseline
 u_B, the IKD policy's u, then the supervisor, the only path to the motor, which holds every
 command under the chosen arc's speed cap (``BaselineDecision.speed_cap``) and stops on a blind
-LiDAR (``planning.lidar_blind``). Pure: the time is
-an argument and every input is a value; the only state is what a step must remember (the
-progress along the route, the previous command, the supervisor's latches).
+LiDAR (``planning.lidar_blind``). Pure: the time is an argument and every input is a value;
+the only state is what a step must remember (the progress along the route, the previous
+command, the supervisor's latches) and the plan made ahead of it.
+
+Only the policy and the supervisor need the IMU packet that wakes the step. Rho, the carrot
+and u_B need the pose, the scan and what the last step left, so ``pose`` and ``scan`` plan
+the next step as those arrive; the step takes that plan only if it still sees the very same
+inputs (``_Plan.for_step``), and plans for itself otherwise: fed or not, it commands the same.
 """
 
 from __future__ import annotations

@@ -6,11 +6,10 @@ feeds the same assembly the simulator's samples on its virtual clock. Either way
 sample reaches the step (its window) and the sinks by ``Assembly.imu``, a scan or a pose the
 step (what it plans from them ahead of the IMU packet) and the sinks by ``Assembly.scan`` and
 ``Assembly.pose``, the other sensors the sinks by ``Assembly.record``, and each step's records
-are put by
-``Assembly.step``: the wiring exists once. The sinks are the recorder and, with
-``viz.enabled``, the live view (``automata.viz.live``, shown by the runtime once it listens).
-On the car, with ``lidar.republish``, every scan is also sent on to ROS (``Assembly.republisher``,
-``automata.runtime.scan_share``).
+are put by ``Assembly.step`` once its command is out: the wiring exists once. The sinks are
+the recorder and, with ``viz.enabled``, the live view (``automata.viz.live``, shown by the
+runtime once it listens). On the car, with ``lidar.republish``, every scan is also sent on to
+ROS (``Assembly.republisher``, ``automata.runtime.scan_share``).
 """
 
 from __future__ import annotations
