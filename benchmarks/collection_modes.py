@@ -1,15 +1,20 @@
 """Which collection between the backyard's walls trains the best learned model?
 
-    .venv/bin/python benchmarks/collection_modes.py [--laps N] [--json]
+    .venv/bin/python benchmarks/collection_modes.py [--laps N] [--json] [--only NAME ...]
+                                                    [--train-seed S]
 
 Collects the experiment's 30 simulated minutes on the walled backyard twice, with
 ``drive: random`` and with ``drive: route``, and in the wall-free field (the models before
-issue 12), all seed 0 as ``automata bench experiment``; trains the learned model on each, on
-the two walled ones together, and on the route's data for 100 epochs; and drives each N
-seeded laps at 2.0-2.5 m/s (where the controllers differ), with the baseline on the same laps.
-Prints every failure per speed (a turn failed twice in a lap counts twice). Takes over 30
-minutes on the 2-core dev machine. Figures, not a test: how the experiment's default
-collection (``ExperimentConfig.collect_drive``) was chosen.
+issue 12), all seed 0 as ``automata bench experiment``; also random with its speeds drawn
+from 1.0 m/s (``collect_speed_min``), 60 minutes of random, and both. Trains the learned
+model on each, on the two walled 30-minute ones together, and on the route's data for 100
+epochs; and drives each N seeded laps at 2.0-2.5 m/s (where the controllers differ), with
+the baseline on the same laps. Prints every failure per speed (a turn failed twice in a lap
+counts twice). ``--only`` trains only the named variants (and collects only their data);
+``--train-seed`` seeds the training alone (the data stay seed 0's), to see how much of a
+difference is the training's luck. Takes about 25 minutes on the 2-core dev machine.
+Figures, not a test: how the experiment's default collection
+(``ExperimentConfig.collect_drive``, ``collect_minutes``, ``collect_speed_min``) was chosen.
 """
 
 from __future__ import annotations
@@ -33,6 +38,27 @@ from automata.bench.track import CORRIDOR_WIDTH
 from automata.control.ikd import Mode
 
 SPEEDS = (2.0, 2.1, 2.2, 2.3, 2.4, 2.5)
+
+# A collection: where, how, simulated minutes, the lowest random speed (None: the config's 0).
+COLLECTIONS: dict[str, tuple[TrackName | None, CollectDrive, float, float | None]] = {
+    "random": ("backyard", "random", 30.0, None),
+    "route": ("backyard", "route", 30.0, None),
+    "field": (None, "random", 30.0, None),
+    "random_v1": ("backyard", "random", 30.0, 1.0),
+    "random_60": ("backyard", "random", 60.0, None),
+    "random_60_v1": ("backyard", "random", 60.0, 1.0),
+}
+# A variant: the collections it trains on and its epochs.
+VARIANTS: dict[str, tuple[tuple[str, ...], int]] = {
+    "random": (("random",), 50),
+    "route": (("route",), 50),
+    "random+route": (("random", "route"), 50),
+    "route, 100 epochs": (("route",), 100),
+    "field (wall-free)": (("field",), 50),
+    "random, from 1.0 m/s": (("random_v1",), 50),
+    "random, 60 min": (("random_60",), 50),
+    "random, 60 min, from 1.0 m/s": (("random_60_v1",), 50),
+}
 
 
 def _failures(mode: Mode, model: Path | None, laps: int, workers: int) -> dict[float, int]:
@@ -59,34 +85,38 @@ def main() -> int:
     p.add_argument("--laps", type=int, default=5, help="laps per speed (default 5)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--only",
+        nargs="+",
+        choices=VARIANTS,
+        default=None,
+        metavar="NAME",
+        help="only these variants: " + ", ".join(repr(k) for k in VARIANTS),
+    )
+    p.add_argument("--train-seed", type=int, default=0, help="the training's seed (default 0)")
     args = p.parse_args()
+    chosen = {k: v for k, v in VARIANTS.items() if args.only is None or k in args.only}
     results: dict[str, dict[float, int]] = {}
     samples: dict[str, int] = {}
     with tempfile.TemporaryDirectory(prefix="automata-collection-modes-") as tmp:
         out = Path(tmp)
         files: dict[str, list[Path]] = {}
-        where: dict[str, tuple[TrackName | None, CollectDrive]] = {
-            "random": ("backyard", "random"),
-            "route": ("backyard", "route"),
-            "field": (None, "random"),
-        }
-        for name, (track, how) in where.items():
+        for name in sorted({c for data, _ in chosen.values() for c in data}):
+            track, how, minutes, speed_min = COLLECTIONS[name]
             cfg = dataclasses.replace(
-                ExperimentConfig(), collect_track=track, collect_drive=how, workers=args.workers
+                ExperimentConfig(),
+                collect_track=track,
+                collect_drive=how,
+                collect_minutes=minutes,
+                collect_speed_min=speed_min,
+                workers=args.workers,
             )
             files[name] = [f for r in collect(cfg, out / f"data_{name}") for f in r.files]
-        variants = {
-            "random": (files["random"], 50),
-            "route": (files["route"], 50),
-            "random+route": (files["random"] + files["route"], 50),
-            "route, 100 epochs": (files["route"], 100),
-            "field (wall-free)": (files["field"], 50),
-        }
-        for name, (data, epochs) in variants.items():
+        for name, (data_names, epochs) in chosen.items():
             report = train_models(
-                data,
+                [f for c in data_names for f in files[c]],
                 out / f"models_{len(samples)}",
-                seed=0,
+                seed=args.train_seed,
                 epochs=epochs,
                 patience=10,
                 kinds=("learned",),
@@ -95,9 +125,10 @@ def main() -> int:
             results[name] = _failures("learned", report.models.learned, args.laps, args.workers)
     results["baseline"] = _failures("baseline", None, args.laps, args.workers)
     if args.json:
-        print(json.dumps({"laps_per_speed": args.laps, "samples": samples, "failures": results}))
+        figures = {"laps_per_speed": args.laps, "train_seed": args.train_seed}
+        print(json.dumps({**figures, "samples": samples, "failures": results}))
         return 0
-    print(f"failures in {args.laps} backyard laps per speed (seed 0)")
+    print(f"failures in {args.laps} backyard laps per speed (seed 0, training {args.train_seed})")
     print(f"  {'trained on':<30} " + " ".join(f"{v:>4.1f}" for v in SPEEDS) + "   sum  samples")
     for name, row in results.items():
         cells = " ".join(f"{row[v]:>4}" for v in SPEEDS)

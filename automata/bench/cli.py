@@ -2,6 +2,7 @@
 
     automata bench experiment [--out DIR] [--json] [--laps N] [--quick] [--models DIR]
                               [--collect-track T --collect-drive random|route]
+                              [--collect-minutes M --collect-speed-min V]
     automata bench models --out DIR [--seed S] [--compare DIR]   collect + train: the models
     automata bench collect --out FILE --minutes M --seed S [--track T --drive random|route]
     automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
@@ -119,6 +120,21 @@ def _add_collect_where(p: argparse.ArgumentParser) -> None:
         "uniform (v, c) with the collision check and the geofence) or route (the baseline at "
         "random speeds with curvature perturbations)",
     )
+    p.add_argument(
+        "--collect-minutes",
+        type=float,
+        default=None,
+        metavar="M",
+        help="simulated minutes of collection (default 30; quick 2)",
+    )
+    p.add_argument(
+        "--collect-speed-min",
+        type=float,
+        default=None,
+        metavar="V",
+        help="the collection's lowest random speed, m/s (collect.speed_min; default the bench "
+        "config's, 0)",
+    )
 
 
 def _collect_where(cfg: ExperimentConfig, args: argparse.Namespace) -> ExperimentConfig:
@@ -129,6 +145,10 @@ def _collect_where(cfg: ExperimentConfig, args: argparse.Namespace) -> Experimen
         cfg = replace(cfg, collect_track=args.collect_track)
     if args.collect_drive is not None:
         cfg = replace(cfg, collect_drive=args.collect_drive)
+    if args.collect_minutes is not None:
+        cfg = replace(cfg, collect_minutes=args.collect_minutes)
+    if args.collect_speed_min is not None:
+        cfg = replace(cfg, collect_speed_min=args.collect_speed_min)
     return cfg
 
 

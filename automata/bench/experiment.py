@@ -2,7 +2,8 @@
 
 1. Collection: ``collect_minutes`` simulated minutes on the backyard track between its walls,
    as a user must collect, with ``collect_drive`` (the paper's random (v, c), v in [0, 3] m/s,
-   c in [-1.35, 1.35] 1/m, under the collision check and the geofence; or route), split into
+   c in [-1.35, 1.35] 1/m, under the collision check and the geofence; or route; the speeds
+   from ``collect_speed_min`` instead of 0 when it is set), split into
    ``collect_sessions`` recordings driven in parallel (``fast.run_collection``); with
    ``collect_track`` None, in the endless wall-free field over the backyard terrain instead.
 2. Training: the learned and the ablation models with ``automata.learn`` from those recordings,
@@ -57,6 +58,7 @@ from automata.bench.report import (
     to_json,
 )
 from automata.bench.track import CORRIDOR_WIDTH
+from automata.config import Config
 from automata.control.ikd import Mode
 from automata.model_contract import ModelKind
 
@@ -122,6 +124,10 @@ class ExperimentConfig:
     # (benchmarks/collection_modes.py).
     collect_track: TrackName | None = "backyard"
     collect_drive: CollectDrive = "random"
+    # The collection's lowest random speed, m/s (collect.speed_min; None: the bench config's,
+    # the paper's 0). Between the walls the collision check stops the car often, so a random
+    # drive from 0 spends much of its time slow, not at the 2.0-2.5 m/s where the laps fail.
+    collect_speed_min: float | None = None
     # The harder unseen track (module docstring, step 4). Its 150 laps (0.74x a backyard lap's
     # CPU each), its 10 minutes of route collection (2.6x the field's CPU per simulated minute:
     # LiDAR scans at 40 Hz) and a training of one model on ~10 000 samples add about 30 % to
@@ -144,6 +150,12 @@ class ExperimentConfig:
             raise ValueError(f"collect_minutes: must be > 0, got {self.collect_minutes}")
         if self.collect_drive == "route" and self.collect_track is None:
             raise ValueError("collect_drive 'route' needs a collect_track (the route to follow)")
+        top = fast.bench_config().collect.speed_max
+        if self.collect_speed_min is not None and not 0.0 <= self.collect_speed_min <= top:
+            raise ValueError(
+                f"collect_speed_min: must be in [0, {top:g}] m/s (collect.speed_max), "
+                f"got {self.collect_speed_min}"
+            )
         if self.hall_collect_sessions < 1 or not self.hall_collect_minutes > 0.0:
             raise ValueError("hall_collect_sessions: must be >= 1, hall_collect_minutes: > 0")
         if self.ensemble < 0:
@@ -330,6 +342,12 @@ class _CollectJob:
     track: TrackName | None
     corridor_width: float
     carrot_distance: float | None
+    speed_min: float | None = None  # collect.speed_min; None: the bench config's
+
+
+def collect_base(speed_min: float | None) -> Config | None:
+    """The bench config a collection runs on: the shipped one, or with ``speed_min``."""
+    return None if speed_min is None else fast.bench_config(**{"collect.speed_min": speed_min})
 
 
 def _collect_session(job: _CollectJob) -> CollectionResult:
@@ -345,6 +363,7 @@ def _collect_session(job: _CollectJob) -> CollectionResult:
         minutes=job.minutes,
         seed=job.seed,
         terrain_seed=job.terrain_seed,
+        base=collect_base(job.speed_min),
         prefix=job.prefix,
         progress=report,
         drive=job.drive,
@@ -386,6 +405,7 @@ def collect(
             track,
             cfg.corridor_width,
             None if track is None else cfg.carrot_distance,
+            cfg.collect_speed_min,
         )
         for k in range(cfg.collect_sessions)
     ]

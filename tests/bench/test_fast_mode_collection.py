@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -159,3 +160,29 @@ def test_the_cli_offers_every_bench_track() -> None:
     from automata.bench.fast import TRACKS
 
     assert tuple(TRACKS) == TRACK_CHOICES
+
+
+def test_the_experiment_collection_draws_its_speeds_from_collect_speed_min(
+    tmp_path: Path,
+) -> None:
+    from automata.bench.cli import _collect_where, configure
+    from automata.bench.experiment import ExperimentConfig, collect
+
+    cfg = ExperimentConfig(collect_minutes=0.4, collect_sessions=1, collect_speed_min=1.5)
+    (r,) = collect(cfg, tmp_path)
+    wanted = [
+        rec.message["wanted_speed"]
+        for rec in read_records(r.files)
+        if rec.topic == schema.TOPIC_COLLECT
+    ]
+    assert len(wanted) == r.commands
+    assert min(wanted) >= 1.5  # never below speed_min
+    assert max(wanted) <= 3.0  # the config's speed_max
+    assert ExperimentConfig().collect_speed_min is None  # the bench config's own, 0
+    with pytest.raises(ValueError, match="collect_speed_min"):
+        ExperimentConfig(collect_speed_min=3.5)
+    p = argparse.ArgumentParser()
+    configure(p, "bench")
+    args = p.parse_args(["experiment", "--collect-minutes", "60", "--collect-speed-min", "1"])
+    chosen = _collect_where(ExperimentConfig(), args)
+    assert (chosen.collect_minutes, chosen.collect_speed_min) == (60.0, 1.0)
