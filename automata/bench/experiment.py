@@ -118,10 +118,12 @@ class ExperimentConfig:
     # driven by ``collect_drive`` (random: the paper's uniform (v, c) with the collision check
     # and the geofence; route: the baseline at random speeds with curvature perturbations);
     # None, the endless wall-free field with the random driver (the models shipped before
-    # issue 12). Random on the walled backyard trained the best of the four tried (seed 0,
-    # 30 minutes, 5 laps at each of 2.0-2.5 m/s, every failure counted): 25 failures, against
-    # 32 for route and random mixed, 33 for route trained 100 epochs and 39 for route
-    # (benchmarks/collection_modes.py).
+    # issue 12). Random on the walled backyard trained the best of the four first tried
+    # (seed 0, 30 minutes, 5 laps at each of 2.0-2.5 m/s, every failure counted): 25 failures,
+    # against 32 for route and random mixed, 33 for route trained 100 epochs and 39 for route.
+    # At 2026-12-21's code the same gives 35, and drawing the speeds from 1.0 m/s
+    # (``collect_speed_min``) 19, steadier over training seeds (benchmarks/collection_modes.py;
+    # README, "The experiment"); the defaults stay until the experiment is re-run with it.
     collect_track: TrackName | None = "backyard"
     collect_drive: CollectDrive = "random"
     # The collection's lowest random speed, m/s (collect.speed_min; None: the bench config's,
