@@ -122,8 +122,9 @@ class ExperimentConfig:
     # (seed 0, 30 minutes, 5 laps at each of 2.0-2.5 m/s, every failure counted): 25 failures,
     # against 32 for route and random mixed, 33 for route trained 100 epochs and 39 for route.
     # At 2026-12-21's code the same gives 35, and drawing the speeds from 1.0 m/s
-    # (``collect_speed_min``) 19, steadier over training seeds (benchmarks/collection_modes.py;
-    # README, "The experiment"); the defaults stay until the experiment is re-run with it.
+    # (``collect_speed_min``) 19, steadier over training seeds (benchmarks/collection_modes.py);
+    # the whole experiment with 60 minutes from 1.0 m/s was better on the backyard (92.1 %
+    # against 90.6 %) and worse on the hall, so the defaults stay (README, "The experiment").
     collect_track: TrackName | None = "backyard"
     collect_drive: CollectDrive = "random"
     # The collection's lowest random speed, m/s (collect.speed_min; None: the bench config's,
