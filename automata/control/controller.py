@@ -63,7 +63,6 @@ class Controller:
 
     def __init__(
         self,
-        route: Route,
         tracker: Tracker,
         baseline: Baseline,
         policy: IkdPolicy,
@@ -71,7 +70,6 @@ class Controller:
         supervisor: Supervisor,
         blindness: LidarBlindness,
     ) -> None:
-        self.route = route
         self.tracker = tracker
         self.baseline = baseline
         self.policy = policy
@@ -94,7 +92,6 @@ class Controller:
             route = load_route(route_file(cfg))
         baseline = Baseline(cfg.car, cfg.controller, mount_x=cfg.lidar.mount_x)
         return cls(
-            route=route,
             tracker=Tracker(
                 route,
                 search_window=cfg.route.search_window,
@@ -108,6 +105,11 @@ class Controller:
                 baseline, cfg.car.max_speed, cfg.supervisor.lidar_blind_fraction
             ),
         )
+
+    @property
+    def route(self) -> Route:
+        """The route the tracker follows (one route: the plan's and the replayer's)."""
+        return self.tracker.route
 
     def imu(self, sample: ImuSample) -> None:
         """Into the policy's IMU window: the model reads the last half second of them."""
@@ -140,10 +142,10 @@ class Controller:
         progress = self.tracker.project(pose.x, pose.y)
         decision = self.baseline.decide(
             pose,
-            self.tracker.route.carrot(progress, self.tracker.carrot_distance),
+            self.route.carrot(progress, self.tracker.carrot_distance),
             speed=speed,
             scan=scan,
-            remaining=self.tracker.route.remaining(progress),
+            remaining=self.route.remaining(progress),
         )
         lost = abs(progress.cross_track) > LOST_CROSS_TRACK_M
         return _Plan(pose, scan, start, speed, progress, lost, decision)
