@@ -14,6 +14,12 @@ baseline always asks to drive, and the VESC's ERPM follows its command.
   distinct values and the model (built here, with the real learned interface) answers the
   baseline's speed with the newest sample's gyro z as curvature, so a SET_SERVO_POS says
   which packet its step read. The latency is the time to the first such frame.
+- the same in two legs, from the runtime's recording (its host receive time of each IMU
+  sample, on the same monotonic clock): IMU delivery, the packet written -> read by the
+  runtime (the kernel's pty and the runtime's wake-up); and in the process + VESC delivery,
+  read -> the command read on the VESC's pty (the step, its write, the pty back and the
+  fake's wake-up). On the car the second pty hop is a USB write to the VESC instead, which no
+  process of this machine has to wake up for.
 - motor frame interval: the time between successive motor frames (SET_RPM or the brake) read
   on the VESC's pty, commands and keepalives alike; command period: the time between frames
   that carry a new step's command (the servo changed: each step's marker differs), and its
@@ -78,7 +84,10 @@ from automata.bench.kinematic_world import MAX_RANGE_MM
 from automata.bench.lidar_sim import N_BEAMS
 from automata.bench.wire import READY_LINE, RuntimeProcess, Wire, WireThread
 from automata.bench.wire_lap import VIZ_LINE
+from automata.messages import ImuSample
 from automata.planning.route import load_route
+from automata.record import schema
+from automata.record.reader import read_records
 from automata.viz.live import CHANNELS
 from firmware_protocol import vesc as vesc_codec
 
@@ -102,6 +111,10 @@ KEYS = (
     "jitter_p99_ms",
     "jitter_loaded_p99_ms",
     "cpu_percent",
+    "imu_delivery_p99_ms",
+    "imu_delivery_loaded_p99_ms",
+    "onward_p99_ms",
+    "onward_loaded_p99_ms",
 )
 MARKERS = 40  # distinct gyro z values: one cycle is 200 ms at 200 Hz, far above any latency
 MARKER_LOW = -1.2  # 1/m: the markers span +-1.2, inside the car's 1.35 curvature limit
@@ -188,6 +201,8 @@ class TreadmillWorld:
 @dataclass
 class Phase:
     latencies_ms: list[float]
+    delivery_ms: list[float]  # of the matched packets: written -> read by the runtime
+    onward_ms: list[float]  # of the same: read by the runtime -> its command on the VESC pty
     stats: dict[str, float | int | None]
     cpu_percent: float
     unmatched: int  # servo frames in the span that carried no marker (baseline steps)
@@ -309,8 +324,9 @@ def wire_intervals(
 
 def match_latencies(
     writes_ns: list[int], frames: list[tuple[int, float]], ack: Ackermann, span: tuple[int, int]
-) -> tuple[list[float], int]:
-    """Per IMU packet that a step used, ms to the first servo frame carrying its marker."""
+) -> tuple[dict[int, int], int]:
+    """Per IMU packet that a step used (its index in ``writes_ns``), the time of the first
+    servo frame carrying its marker; and the servo frames in the span that carried none."""
     first: dict[int, int] = {}
     unmatched = 0
     for t_v, servo in frames:
@@ -328,7 +344,44 @@ def match_latencies(
             unmatched += 1
             continue
         first.setdefault(i, t_v)
-    return [(t_v - writes_ns[i]) / 1e6 for i, t_v in sorted(first.items())], unmatched
+    return dict(sorted(first.items())), unmatched
+
+
+def received_ns(writes_ns: list[int], samples: list[tuple[int, float]], index: int) -> int | None:
+    """When the runtime read packet ``index``: the first recorded sample (host receive time,
+    gyro z) at or after its write that carries its marker; None if the recording has none
+    within a marker cycle (a packet the runtime dropped, or one outside the recording)."""
+    t_w = writes_ns[index]
+    j = bisect.bisect_left(samples, (t_w, -math.inf))
+    for t_rx, gyro_z in samples[j : j + MARKERS]:
+        if abs(gyro_z - marker(index)) < MARKER_STEP / 4:
+            return t_rx
+    return None
+
+
+def legs(
+    writes_ns: list[int], first: dict[int, int], samples: list[tuple[int, float]]
+) -> tuple[list[float], list[float]]:
+    """(written -> read by the runtime, read -> command on the VESC pty) in ms, per matched
+    packet the recording holds."""
+    delivery: list[float] = []
+    onward: list[float] = []
+    for i, t_v in first.items():
+        t_rx = received_ns(writes_ns, samples, i)
+        if t_rx is not None:
+            delivery.append((t_rx - writes_ns[i]) / 1e6)
+            onward.append((t_v - t_rx) / 1e6)
+    return delivery, onward
+
+
+def recorded_imu(directory: Path) -> list[tuple[int, float]]:
+    """(host receive time, gyro z) of every IMU sample the runtime recorded, in time order."""
+    files = sorted(directory.rglob("*.mcap"))
+    return sorted(
+        (r.message.t_host_ns, r.message.gyro[2])
+        for r in read_records(files)
+        if r.topic == schema.TOPIC_IMU and isinstance(r.message, ImuSample)
+    )
 
 
 def run_phase(
@@ -395,12 +448,26 @@ def run_phase(
                 raise SystemExit(f"automata run exited {code}:\n{proc.output}")
         writes = list(world.writes_ns)
     servos = [(t, m.position) for t, m in frames if isinstance(m, vesc_codec.SetServoPos)]
-    latencies, unmatched = match_latencies(writes, servos, Ackermann(BENCH.car), (t0, t1))
+    first, unmatched = match_latencies(writes, servos, Ackermann(BENCH.car), (t0, t1))
+    latencies = [(t_v - writes[i]) / 1e6 for i, t_v in first.items()]
+    delivery, onward = legs(writes, first, recorded_imu(Path(overrides["record.directory"])))
     motor, commands = wire_intervals(frames, (t0, t1))
     stats = json.loads(stats_path.read_text(encoding="utf-8"))
     cpu = 100.0 * (cpu1 - cpu0) / ((t1 - t0) / 1e9)
     rate, viewer_cpu = (watcher.rate, watcher.cpu_percent) if viewer else (math.nan, math.nan)
-    return Phase(latencies, stats, cpu, unmatched, motor, commands, niceness, rate, viewer_cpu)
+    return Phase(
+        latencies_ms=latencies,
+        delivery_ms=delivery,
+        onward_ms=onward,
+        stats=stats,
+        cpu_percent=cpu,
+        unmatched=unmatched,
+        motor_intervals_ms=motor,
+        command_intervals_ms=commands,
+        nice=niceness,
+        viewer_rate=rate,
+        viewer_cpu_percent=viewer_cpu,
+    )
 
 
 def pct(values: list[float], q: float) -> float:
@@ -432,6 +499,10 @@ def rows(phase: Phase | None) -> list[tuple[str, float, bool]]:
     return [
         ("IMU -> command p50 (ms)", pct(phase.latencies_ms, 50), True),
         ("IMU -> command p99 (ms)", pct(phase.latencies_ms, 99), True),
+        ("  written -> runtime read p50 (ms)", pct(phase.delivery_ms, 50), True),
+        ("  written -> runtime read p99 (ms)", pct(phase.delivery_ms, 99), True),
+        ("  runtime read -> VESC p50 (ms)", pct(phase.onward_ms, 50), True),
+        ("  runtime read -> VESC p99 (ms)", pct(phase.onward_ms, 99), True),
         ("packets matched", len(phase.latencies_ms), False),
         ("frames without a marker", phase.unmatched, False),
         ("motor frame interval p50 (ms)", pct(phase.motor_intervals_ms, 50), True),
@@ -475,6 +546,10 @@ def figures(run: Run, prefix: str = "") -> dict[str, float]:
         "jitter_p99_ms": stat(q, "jitter_p99_ms"),
         "jitter_loaded_p99_ms": stat(h, "jitter_p99_ms"),
         "cpu_percent": q.cpu_percent if q else math.nan,
+        "imu_delivery_p99_ms": pct(q.delivery_ms, 99) if q else math.nan,
+        "imu_delivery_loaded_p99_ms": pct(h.delivery_ms, 99) if h else math.nan,
+        "onward_p99_ms": pct(q.onward_ms, 99) if q else math.nan,
+        "onward_loaded_p99_ms": pct(h.onward_ms, 99) if h else math.nan,
     }
     return {prefix + k: values[k] for k in KEYS}
 
@@ -630,10 +705,10 @@ def main() -> None:
             columns.append((f"{label}quiet", run.quiet))
         if run.loaded is not None:
             columns.append((f"{label}CPU hog", run.loaded))
-    print(f"{'':32}" + "".join(f"{title:>18}" for title, _ in columns))
+    print(f"{'':34}" + "".join(f"{title:>18}" for title, _ in columns))
     table = [rows(phase) for _, phase in columns]
     for i, (name, _, timed) in enumerate(table[0]):
-        print(f"{name:<32}" + "".join(" " + cell(t[i][1], timed) for t in table))
+        print(f"{name:<34}" + "".join(" " + cell(t[i][1], timed) for t in table))
     if args.viewer:
         print("with a viewer of every channel against none (the live view on in both):")
         print("\n".join(ratio_lines(runs[0][1], runs[1][1])))
