@@ -1,7 +1,7 @@
 """Which collection between the backyard's walls trains the best learned model?
 
     .venv/bin/python benchmarks/collection_modes.py [--laps N] [--json] [--only NAME ...]
-                                                    [--train-seed S]
+                                                    [--train-seed S] [--latency S|auto ...]
 
 Collects the experiment's 30 simulated minutes on the walled backyard twice, with
 ``drive: random`` and with ``drive: route``, and in the wall-free field (the models before
@@ -12,7 +12,11 @@ epochs; and drives each N seeded laps at 2.0-2.5 m/s (where the controllers diff
 the baseline on the same laps. Prints every failure per speed (a turn failed twice in a lap
 counts twice). ``--only`` trains only the named variants (and collects only their data);
 ``--train-seed`` seeds the training alone (the data stay seed 0's), to see how much of a
-difference is the training's luck. Takes about 25 minutes on the 2-core dev machine.
+difference is the training's luck. ``--latency`` trains each variant once per latency shift
+of its samples (seconds, or ``auto``: the estimate ``automata train --latency auto`` takes
+from that variant's recordings), and prints each model's validation curvature RMSE beside its
+failures: the shift that predicts the data best is not the one that drives best. Takes about
+25 minutes on the 2-core dev machine (about 2.5 minutes more per extra shift).
 Figures, not a test: how the experiment's default collection
 (``ExperimentConfig.collect_drive``, ``collect_minutes``, ``collect_speed_min``) was chosen.
 """
@@ -36,6 +40,8 @@ from automata.bench.experiment import (
 from automata.bench.fast import CollectDrive, LapSpec, TrackName
 from automata.bench.track import CORRIDOR_WIDTH
 from automata.control.ikd import Mode
+from automata.control.latency import estimate_latency
+from automata.learn.dataset import DatasetConfig, read_sessions
 
 SPEEDS = (2.0, 2.1, 2.2, 2.3, 2.4, 2.5)
 
@@ -80,6 +86,18 @@ def _failures(mode: Mode, model: Path | None, laps: int, workers: int) -> dict[f
     return {v: sum(len(r.failures) for r in done if r.speed == v) for v in SPEEDS}
 
 
+AUTO = "auto"
+
+
+def _shift(text: str) -> float | str:
+    if text == AUTO:
+        return text
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a latency shift of 0-1 s, or {AUTO}: got {text}")
+    return value
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--laps", type=int, default=5, help="laps per speed (default 5)")
@@ -94,10 +112,19 @@ def main() -> int:
         help="only these variants: " + ", ".join(repr(k) for k in VARIANTS),
     )
     p.add_argument("--train-seed", type=int, default=0, help="the training's seed (default 0)")
+    p.add_argument(
+        "--latency",
+        nargs="+",
+        type=_shift,
+        default=[DatasetConfig().latency_s],
+        metavar="S",
+        help=f"the samples' latency shifts, s or {AUTO} (default {DatasetConfig().latency_s})",
+    )
     args = p.parse_args()
     chosen = {k: v for k, v in VARIANTS.items() if args.only is None or k in args.only}
     results: dict[str, dict[float, int]] = {}
     samples: dict[str, int] = {}
+    rmse: dict[str, float] = {}  # the learned model's validation curvature RMSE, 1/m
     with tempfile.TemporaryDirectory(prefix="automata-collection-modes-") as tmp:
         out = Path(tmp)
         files: dict[str, list[Path]] = {}
@@ -112,28 +139,52 @@ def main() -> int:
                 workers=args.workers,
             )
             files[name] = [f for r in collect(cfg, out / f"data_{name}") for f in r.files]
-        for name, (data_names, epochs) in chosen.items():
-            report = train_models(
-                [f for c in data_names for f in files[c]],
-                out / f"models_{len(samples)}",
-                seed=args.train_seed,
-                epochs=epochs,
-                patience=10,
-                kinds=("learned",),
-            )
-            samples[name] = report.samples
-            results[name] = _failures("learned", report.models.learned, args.laps, args.workers)
+        for variant, (data_names, epochs) in chosen.items():
+            data = [f for c in data_names for f in files[c]]
+            for shift in args.latency:
+                latency_s = shift if isinstance(shift, float) else _estimate(data)
+                name = variant if len(args.latency) == 1 else f"{variant} @ {shift}"
+                if shift == AUTO:
+                    name += f" ({latency_s:.3f})"
+                report = train_models(
+                    data,
+                    out / f"models_{len(samples)}",
+                    seed=args.train_seed,
+                    epochs=epochs,
+                    patience=10,
+                    kinds=("learned",),
+                    latency_s=latency_s,
+                )
+                samples[name] = report.samples
+                rmse[name] = report.validation_rmse["learned"]["curvature"]
+                model = report.models.learned
+                results[name] = _failures("learned", model, args.laps, args.workers)
     results["baseline"] = _failures("baseline", None, args.laps, args.workers)
     if args.json:
         figures = {"laps_per_speed": args.laps, "train_seed": args.train_seed}
-        print(json.dumps({**figures, "samples": samples, "failures": results}))
+        print(
+            json.dumps(
+                {**figures, "samples": samples, "val_curvature_rmse": rmse, "failures": results}
+            )
+        )
         return 0
     print(f"failures in {args.laps} backyard laps per speed (seed 0, training {args.train_seed})")
-    print(f"  {'trained on':<30} " + " ".join(f"{v:>4.1f}" for v in SPEEDS) + "   sum  samples")
+    width = max(30, *(len(k) for k in results))
+    head = " ".join(f"{v:>4.1f}" for v in SPEEDS)
+    print(f"  {'trained on':<{width}} {head}   sum  samples  val c RMSE")
     for name, row in results.items():
         cells = " ".join(f"{row[v]:>4}" for v in SPEEDS)
-        print(f"  {name:<30} {cells} {sum(row.values()):>5}  {samples.get(name, '-')!s:>7}")
+        error = f"{rmse[name]:.3f}" if name in rmse else "-"
+        print(
+            f"  {name:<{width}} {cells} {sum(row.values()):>5}  {samples.get(name, '-')!s:>7}"
+            f"  {error:>10}"
+        )
     return 0
+
+
+def _estimate(files: list[Path]) -> float:
+    """The latency ``automata train --latency auto`` would shift these recordings by."""
+    return estimate_latency([s.motion_log() for s in read_sessions(files)]).latency_s
 
 
 if __name__ == "__main__":

@@ -491,19 +491,20 @@ def train_models(
     kinds: Sequence[ModelKind] = ("learned", "ablation"),
     track: str = "backyard",
     ensemble: int = 0,
+    latency_s: float | None = None,
 ) -> TrainingReport:
     """Step 2: the models (both kinds unless told) from the recordings, exported and verified,
     with their cards, as ``<track>_<kind>.onnx`` in ``out_dir``; with ``ensemble`` members,
     also the learned model's ensemble (``Models.ensemble``), whose member 0 is the learned
-    model itself."""
+    model itself. ``latency_s``: the samples' latency shift (None: the dataset's default)."""
     # The training box's modules import torch: only here, not when the bench drives a lap.
     from automata.learn import checkpoint
-    from automata.learn.dataset import build_dataset
+    from automata.learn.dataset import DatasetConfig, build_dataset
     from automata.learn.ensemble import train_ensemble
     from automata.learn.release import release, release_members
     from automata.learn.train import TrainConfig, TrainResult, train, validation_table
 
-    ds = build_dataset(files)
+    ds = build_dataset(files, None if latency_s is None else DatasetConfig(latency_s=latency_s))
     tc = TrainConfig(max_epochs=epochs, patience=patience, seed=seed)
     members: list[TrainResult] = []
     if ensemble and "learned" in kinds:

@@ -25,10 +25,16 @@ the same log gives the same figures); the per-session estimates are reported bes
 What the figure means: for a car whose motion is its command delayed, the delay (to well under
 a millisecond on 4 minutes of data). For a car that also lags behind the delay (a motor's or a
 servo's time constant), it is the shift that best aligns the commanded with the measured
-motion, the dead time plus part of the lag, which is the shift the training samples need (on
-the bench's simulator, 0.09 s of delay and a 0.2 s motor lag, it lands where the dataset's
-ideal-kinematics error is smallest). Correlating changes instead of levels would find the dead
-time alone, but is the wrong alignment for the samples.
+motion: the dead time plus part of the lag. That is the shift at which the training samples
+are easiest to predict, not the one whose model drives best. On the bench's simulator (0.09 s
+of delay, a 0.2 s motor lag) it is 0.22 s, and a model trained with it fails about three times
+as many turns as one trained at the fixed 0.08 s, for a lower validation error; the shifts
+that drove best lie at or just below the dead time (``benchmarks/collection_modes.py
+--latency``). Neither correlating the changes nor fitting a lag behind a dead time separated
+the two on such data (both tried: the correlation hardly moves along dead time + lag = const,
+and the measurement chain's own smoothing biases the fitted dead time by as much as the grid
+of lags), so the figure stays what it is, a measurement, and the training's default shift a
+fixed one.
 
 The commands must drive the motion, not answer it: recordings of the operator or of the random
 driver (`automata collect`) are open loop. When the car drives itself (`automata run`) the

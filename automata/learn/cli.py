@@ -151,7 +151,9 @@ def _dataset_options(parser: argparse.ArgumentParser) -> None:
         help=f"the delay from command to motion the measured motion is shifted by, in s "
         f"(default {d.latency_s}), or 'auto': estimate it from the recordings (cross-correlation "
         "of commanded and measured speed and yaw rate), print it with its spread and use it "
-        "(train also writes it in the card and the model's metadata)",
+        "(train also writes it in the card and the model's metadata). The estimate includes "
+        "part of the car's lag behind its dead time: a model trained at the dead time drives "
+        "better (README, 'Train a model')",
     )
     parser.add_argument(
         "--min-speed",
@@ -208,6 +210,12 @@ def _load_dataset(args: argparse.Namespace, split: Literal["blocks", "none"]) ->
             "give --latency SECONDS)",
             file=sys.stderr,
         )
+    print(
+        "note: this aligns command and motion, the lag behind the dead time included; on the "
+        "bench a model trained at it drove worse than one at the dead time (give --latency "
+        "SECONDS if you know your car's)",
+        file=sys.stderr,
+    )
     latency_s = round(est.latency_s, LATENCY_DECIMALS)
     cfg = _dataset_config(args, latency_s)
     return dataset_from_sessions(signals, cfg, split=split, latency=latency_record(latency_s, est))

@@ -137,8 +137,11 @@ def test_train_latency_auto_estimates_uses_and_records_it(
     out = tmp_path / "m.onnx"
     argv = ["train", "--data", *map(str, files), "--out", str(out), "--latency", "auto"]
     assert main([*argv, "--epochs", "1", "--no-progress", "--no-dynamic"]) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     line = next(x for x in printed.splitlines() if x.startswith("latency from the data: "))
+    # What the figure is not: the dead time the README advises training at.
+    assert "the lag behind the dead time included" in captured.err
     assert re.search(r"latency from the data: \d+\.\d ± \d+\.\d ms \(speed ", line), line
     card = json.loads(out.with_name("m.card.json").read_text())
     used = card["data"]["config"]["latency_s"]
