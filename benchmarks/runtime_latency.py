@@ -2,7 +2,7 @@
 wire, what clocks the loop, step time, jitter, CPU; quiet and beside a CPU hog.
 
     .venv/bin/python benchmarks/runtime_latency.py [--seconds N] [--quick] [--hog both|off|only]
-        [--before CHECKOUT | --viewer] [--nice N] [--json]
+        [--before CHECKOUT | --viewer] [--nice N] [--fifo PRIO] [--json]
 
 The process runs in learned mode at the car's rates (200 Hz IMU, 40 Hz scans and poses,
 40 Hz control, the VESC keepalive at 50 Hz, recording on) against the fakes of
@@ -33,7 +33,10 @@ baseline always asks to drive, and the VESC's ERPM follows its command.
   percentage of one core.
 - nice: the process runs at the niceness of the car's unit (``Nice=`` in
   systemd/automata.service, -5), as systemd starts it on the car; ``--nice N`` to change it
-  (negative needs root: the table shows the niceness the process got). The hog and the fakes
+  (negative needs root: the table shows the niceness the process got); ``--fifo PRIO`` runs
+  it at that real-time priority instead (``chrt -f``: what the unit's commented
+  ``CPUSchedulingPolicy=fifo`` drop-in would do; the table shows the priority it got). The
+  hog and the fakes
   run at this process's own (0).
 
 ``--before CHECKOUT`` runs the same phases first with the runtime of another checkout (its
@@ -198,6 +201,14 @@ class TreadmillWorld:
         return self.pose_xyt
 
 
+@dataclass(frozen=True)
+class Scheduling:
+    """How the runtime is started: its niceness, or a real-time priority (SCHED_FIFO)."""
+
+    nice: int = 0
+    fifo: int | None = None
+
+
 @dataclass
 class Phase:
     latencies_ms: list[float]
@@ -209,6 +220,7 @@ class Phase:
     motor_intervals_ms: list[float]  # between successive motor frames on the wire
     command_intervals_ms: list[float]  # between frames carrying a new step's command
     nice: int = 0  # the runtime's niceness, as the kernel had it
+    rt_priority: int = 0  # its real-time priority, as the kernel had it (0: none)
     viewer_rate: float = math.nan  # messages a second the viewer got
     viewer_cpu_percent: float = math.nan  # the viewer's process, once it is subscribed
 
@@ -392,7 +404,7 @@ def run_phase(
     extra: dict[str, str],
     runtime_from: Path | None = None,
     viewer: bool = False,
-    nice: int = 0,
+    sched: Scheduling = Scheduling(),
 ) -> Phase:
     """One measured span; ``runtime_from``: run that checkout's runtime (PYTHONPATH);
     ``viewer``: with a viewer of every channel connected to the live view meanwhile."""
@@ -422,7 +434,13 @@ def run_phase(
         env = None if runtime_from is None else {"PYTHONPATH": str(runtime_from)}
         with (
             RuntimeProcess(
-                "run", overrides, args=args, env=env, cwd=runtime_from, nice=nice
+                "run",
+                overrides,
+                args=args,
+                env=env,
+                cwd=runtime_from,
+                nice=sched.nice,
+                fifo=sched.fifo,
             ) as proc,
             contextlib.ExitStack() as watching,
         ):
@@ -436,6 +454,7 @@ def run_phase(
                 hogger = subprocess.Popen([sys.executable, "-c", "while True: pass"])
             time.sleep(SETTLE_S)
             t0, cpu0, niceness = time.monotonic_ns(), proc.cpu_seconds(), proc.niceness()
+            rt_priority = proc.rt_priority()
             time.sleep(seconds)
             t1, cpu1 = time.monotonic_ns(), proc.cpu_seconds()
             watching.close()  # the viewer leaves before the process stops
@@ -465,6 +484,7 @@ def run_phase(
         motor_intervals_ms=motor,
         command_intervals_ms=commands,
         nice=niceness,
+        rt_priority=rt_priority,
         viewer_rate=rate,
         viewer_cpu_percent=viewer_cpu,
     )
@@ -520,6 +540,7 @@ def rows(phase: Phase | None) -> list[tuple[str, float, bool]]:
         ("timer takeovers (switches)", stat(phase, "clock_switches"), False),
         ("CPU (% of one core)", phase.cpu_percent, False),
         ("runtime niceness", phase.nice, False),
+        ("runtime real-time priority", phase.rt_priority, False),
         ("viewer messages/s", phase.viewer_rate, False),
         ("viewer process CPU (%)", phase.viewer_cpu_percent, False),
     ]
@@ -569,10 +590,10 @@ def measure(
     extra: dict[str, str],
     runtime_from: Path | None,
     viewer: bool = False,
-    nice: int = 0,
+    sched: Scheduling = Scheduling(),
 ) -> Run:
     def phase(name: str, loaded: bool) -> Phase:
-        return run_phase(seconds, model, d / name, loaded, extra, runtime_from, viewer, nice)
+        return run_phase(seconds, model, d / name, loaded, extra, runtime_from, viewer, sched)
 
     quiet = None if hog == "only" else phase("quiet", False)
     loaded = None if hog == "off" else phase("loaded", True)
@@ -657,6 +678,13 @@ def main() -> None:
         metavar="N",
         help=f"the runtime's niceness (default: the unit's Nice=, {unit_nice()})",
     )
+    parser.add_argument(
+        "--fifo",
+        type=int,
+        default=None,
+        metavar="PRIO",
+        help="run the runtime at this SCHED_FIFO priority instead (1-99; needs root)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--viewer-of", metavar="URL", help=argparse.SUPPRESS)  # its process
     config.add_override_argument(parser)  # --set KEY=VALUE for the runtime, e.g. record.enabled
@@ -666,23 +694,23 @@ def main() -> None:
         return
     extra = {k: str(v) for k, v in config.overrides_from(args.overrides).items()}
     seconds = 5.0 if args.quick else args.seconds
-    nice = args.nice
+    sched = Scheduling(args.nice, args.fifo)
     runs: list[tuple[str, Run]] = []
     with tempfile.TemporaryDirectory(prefix="runtime-latency-") as tmp:
         d = Path(tmp)
         model = marker_model(d / "marker.onnx")
         if args.before is not None:
             before = measure(
-                seconds, model, d / "before", args.hog, extra, args.before.resolve(), False, nice
+                seconds, model, d / "before", args.hog, extra, args.before.resolve(), False, sched
             )
             runs.append(("before", before))
         if args.viewer:
-            none = measure(seconds, model, d / "none", args.hog, extra, None, False, nice)
+            none = measure(seconds, model, d / "none", args.hog, extra, None, False, sched)
             runs.append(("no viewer", none))
         runs.append(
             (
                 "after" if args.before else "viewer" if args.viewer else "",
-                measure(seconds, model, d / "after", args.hog, extra, None, args.viewer, nice),
+                measure(seconds, model, d / "after", args.hog, extra, None, args.viewer, sched),
             )
         )
 

@@ -442,7 +442,9 @@ class RuntimeProcess:
     into ``lines``; ``wait_for_line`` waits for a pattern without polling. ``program`` is what
     the interpreter runs in place of ``-m automata.cli`` (a benchmark's profiling wrapper that
     takes the same arguments). ``nice``: the niceness to run it at (``nice -n``; negative needs
-    the privilege, as systemd's ``Nice=`` has), as the car's unit runs it.
+    the privilege, as systemd's ``Nice=`` has), as the car's unit runs it; ``fifo``: a
+    real-time priority to run it at instead (``chrt -f``, as the unit's
+    ``CPUSchedulingPolicy=fifo`` drop-in would; needs the privilege too).
     """
 
     def __init__(
@@ -456,10 +458,13 @@ class RuntimeProcess:
         cwd: str | Path | None = None,
         program: Sequence[str] = ("-m", "automata.cli"),
         nice: int = 0,
+        fifo: int | None = None,
     ) -> None:
         self.argv = [sys.executable, *program, command, "--config", str(config)]
         if nice:
             self.argv = ["nice", "-n", str(nice), *self.argv]
+        if fifo is not None:
+            self.argv = ["chrt", "--fifo", str(fifo), *self.argv]
         for key, value in overrides.items():
             self.argv += ["--set", f"{key}={value}"]
         self.argv += list(args)
@@ -496,6 +501,10 @@ class RuntimeProcess:
     def niceness(self) -> int:
         """The child's niceness as the kernel has it (Linux: /proc/PID/stat)."""
         return int(self._stat()[16])
+
+    def rt_priority(self) -> int:
+        """The child's real-time priority as the kernel has it (0: not real-time)."""
+        return int(self._stat()[37])
 
     def _stat(self) -> list[str]:
         stat = Path(f"/proc/{self.pid}/stat").read_text(encoding="ascii")
