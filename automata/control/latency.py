@@ -27,9 +27,9 @@ a millisecond on 4 minutes of data). For a car that also lags behind the delay (
 servo's time constant), it is the shift that best aligns the commanded with the measured
 motion: the dead time plus part of the lag. That is the shift at which the training samples
 are easiest to predict, not the one whose model drives best. On the bench's simulator (0.09 s
-of delay, a 0.2 s motor lag) it is 0.22 s, and a model trained with it fails about three times
-as many turns as one trained at the fixed 0.08 s, for a lower validation error; the shifts
-that drove best lie at or just below the dead time (``benchmarks/collection_modes.py
+of delay, a 0.2 s motor lag) it is 0.22 s, and a model trained with it fails 95-97 turns where
+one trained at the fixed 0.08 s fails 18-35 (two training seeds), for a lower validation error;
+the shifts that drove best lie at or just below the dead time (``benchmarks/collection_modes.py
 --latency``). Neither correlating the changes nor fitting a lag behind a dead time separated
 the two on such data (both tried: the correlation hardly moves along dead time + lag = const,
 and the measurement chain's own smoothing biases the fitted dead time by as much as the grid
