@@ -24,6 +24,9 @@ from dataclasses import dataclass
 
 from automata.config import CarConfig
 
+# Steering angles are kept short of 90 degrees, where tan() and so curvature blow up.
+MAX_STEERING_ANGLE = 1.5  # rad
+
 # Below this the ERPM is the motor's noise and the offset's remainder, not motion
 # (PROTOCOLS.md: "|v| < 0.05 treated as 0").
 STANDSTILL_SPEED = 0.05  # m/s
@@ -105,6 +108,18 @@ class Ackermann:
         a = self.steering_angle_from_servo(self.car.servo_min)
         b = self.steering_angle_from_servo(self.car.servo_max)
         return min(a, b), max(a, b)
+
+    def command_curvature_range(self) -> tuple[float, float]:
+        """The curvatures in 1/m the car may be commanded: what the servo clamp can steer
+        (lowest <= 0 <= highest), within +-``max_command_curvature`` when that is set."""
+        lo, hi = self.steering_angle_range()
+        lo, hi = max(lo, -MAX_STEERING_ANGLE), min(hi, MAX_STEERING_ANGLE)
+        c_lo = min(self.curvature_from_steering_angle(lo), 0.0)
+        c_hi = max(self.curvature_from_steering_angle(hi), 0.0)
+        limit = self.car.max_command_curvature
+        if limit is None:
+            return c_lo, c_hi
+        return max(-limit, c_lo), min(limit, c_hi)
 
     def _speed_at(self, erpm: float) -> float:
         c = self.car

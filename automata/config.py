@@ -238,7 +238,12 @@ class CarConfig:
     max_speed: float = _num(3.0, 0.0, 15.0)
     max_accel: float = _num(6.0, 0.1, 50.0)
     max_decel: float = _num(6.0, 0.1, 50.0)
+    # 1/m: the planner's arcs (the desired motion) and the joystick's full stick span +-this.
     max_curvature: float = _num(1.35, 0.01, 10.0)
+    # 1/m: what may be commanded, the IKD model's correction included (None: all the servo
+    # clamp can steer). Above max_curvature on purpose: where the ground understeers, the model
+    # must steer more than the plan asks to turn the plan's curvature.
+    max_command_curvature: float | None = _num(None, 0.01, 10.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -1020,6 +1025,14 @@ def _check_cross_fields(cfg: Config, ctx: _Context) -> None:
                 f"{viz.host!r} is not an IP address (the address the live view listens on; "
                 "loopback is 127.0.0.1, every interface 0.0.0.0)",
             )
+
+    car = cfg.car
+    if car.max_command_curvature is not None and car.max_command_curvature < car.max_curvature:
+        report(
+            "car.max_command_curvature",
+            f"{car.max_command_curvature:g} must not be below car.max_curvature "
+            f"{car.max_curvature:g}: the supervisor would cut the plan's own arcs",
+        )
 
     ctl = cfg.controller
     if ctl.uncertainty_low >= ctl.uncertainty_high:

@@ -366,6 +366,7 @@ def test_the_command_rate_floor_is_the_one_the_firmware_timeout_needs() -> None:
         ({"car": {"speed_to_erpm_gain": 0}}, "car.speed_to_erpm_gain"),
         ({"car": {"steering_angle_to_servo_gain": 0}}, "car.steering_angle_to_servo_gain"),
         ({"car": {"speed_to_erpm_offset": 60000}}, "car.speed_to_erpm_offset"),
+        ({"car": {"max_command_curvature": 1.2}}, "car.max_command_curvature"),  # < the plan's
         ({"lidar": {"first_step": 900, "last_step": 100}}, "lidar.first_step"),
         ({"joystick": {"estop_button": 4}}, "joystick.estop_button"),
         ({"joystick": {"steering_axis": 1}}, "joystick.steering_axis"),

@@ -70,7 +70,10 @@ car:
   max_speed: 3.0            # m/s, every command is clipped to it; the paper's data is 0..3 m/s
   max_accel: 6.0            # m/s^2, the car's configured limit (PROTOCOLS.md)
   max_decel: 6.0            # m/s^2, ditto; every supervisor stop brakes at this rate
-  max_curvature: 1.35       # 1/m, the paper's range (the servo allows about 1.68)
+  max_curvature: 1.35       # 1/m, the plan's arcs and the joystick's full stick: the paper's range
+  max_command_curvature: null  # 1/m, what may be commanded, the IKD's correction included
+                            # (null: all the servo steers, about 1.68; the model steers past the
+                            # plan where the ground understeers)
 
 controller:
   mode: baseline            # baseline | ablation | learned; learned needs model:

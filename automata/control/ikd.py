@@ -29,6 +29,7 @@ import onnxruntime as ort
 from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 
 from automata import model_contract as mi
+from automata.ackermann import Ackermann
 from automata.config import CarConfig, ControllerConfig, ImuConfig
 from automata.control.imu_window import ImuWindow
 from automata.control.uncertainty_blend import BlendSettings, UncertaintyBlend, blend, uncertainty
@@ -343,7 +344,7 @@ class IkdPolicy:
         "_out_of_range",
         "_stop",
         "_uncertain",
-        "max_curvature",
+        "curvature_range",
         "max_speed",
         "mode",
         "model",
@@ -367,7 +368,9 @@ class IkdPolicy:
         self.mode = mode
         self.model = model
         self.max_speed = car.max_speed
-        self.max_curvature = car.max_curvature
+        # The model may steer beyond the plan's arcs (car.max_curvature): making up for
+        # understeer is what it is for. It is held to what the supervisor lets through.
+        self.curvature_range = Ackermann(car).command_curvature_range()
         self._model_steps = self._not_ready = self._stop = 0
         self._non_finite = self._out_of_range = self._clamped = 0
         self._uncertain = self._on_baseline = 0
@@ -422,14 +425,13 @@ class IkdPolicy:
         if not (math.isfinite(v) and math.isfinite(c)):
             self._non_finite += 1
             return PolicyOutput(desired, "baseline", "model output is not finite")
-        if (
-            abs(v) > OUT_OF_RANGE_FACTOR * self.max_speed
-            or abs(c) > OUT_OF_RANGE_FACTOR * self.max_curvature
+        if abs(v) > OUT_OF_RANGE_FACTOR * self.max_speed or abs(c) > OUT_OF_RANGE_FACTOR * max(
+            -self.curvature_range[0], self.curvature_range[1]
         ):
             self._out_of_range += 1
             return PolicyOutput(desired, "baseline", "model output is out of range")
         v_c = min(max(v, 0.0), self.max_speed)
-        c_c = min(max(c, -self.max_curvature), self.max_curvature)
+        c_c = min(max(c, self.curvature_range[0]), self.curvature_range[1])
         clamped = v_c != v or c_c != c
         self._model_steps += 1
         if clamped:

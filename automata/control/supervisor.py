@@ -6,10 +6,11 @@ the runtime calls ``supervisor.step(inputs, proposed, now_ns)`` and sends the re
 
 Rules, in the order they are applied:
 
-- Limits: |v| <= ``car.max_speed`` (and within ``car.erpm_limit``), |c| <= ``car.max_curvature``
-  (and within what the servo clamp can steer); speed changes at most ``car.max_accel`` when its
-  magnitude grows and ``car.max_decel`` when it shrinks, against the last output, over the time
-  since the last step (capped at `MAX_STEP_DT`). A reversal stops at zero first.
+- Limits: |v| <= ``car.max_speed`` (and within ``car.erpm_limit``), c within what the servo
+  clamp can steer (and |c| <= ``car.max_command_curvature`` when set); speed changes at most
+  ``car.max_accel`` when its magnitude grows and ``car.max_decel`` when it shrinks, against the
+  last output, over the time since the last step (capped at `MAX_STEP_DT`). A reversal stops at
+  zero first.
 - Speed cap: a forward speed above the step's ``speed_cap`` (the chosen arc's stoppable
   speed, `BaselineDecision.speed_cap`) is lowered to it, for the proposed command and the
   fallback alike, and recorded as ``Limit.FREE_PATH``: no controller's correction may drive
@@ -71,8 +72,6 @@ from automata.messages import (
 # accelerate, so the ramp is computed over at most this long (four periods at 40 Hz).
 MAX_STEP_DT = 0.1  # s
 
-# Steering angles are kept short of 90 degrees, where tan() and so curvature blow up.
-_MAX_STEERING_ANGLE = 1.5  # rad
 
 _NS_PER_S = 1_000_000_000
 
@@ -552,10 +551,7 @@ def _speed_range(car: CarConfig) -> tuple[float, float]:
 
 
 def _curvature_range(car: CarConfig) -> tuple[float, float]:
-    """Curvatures allowed by ``max_curvature`` and by what the servo clamp can steer."""
-    ackermann = Ackermann(car)
-    lo, hi = ackermann.steering_angle_range()
-    lo, hi = max(lo, -_MAX_STEERING_ANGLE), min(hi, _MAX_STEERING_ANGLE)
-    c_lo = min(ackermann.curvature_from_steering_angle(lo), 0.0)
-    c_hi = max(ackermann.curvature_from_steering_angle(hi), 0.0)
-    return max(-car.max_curvature, c_lo), min(car.max_curvature, c_hi)
+    """Curvatures allowed: what the servo clamp can steer, within ``max_command_curvature``
+    (above the planner's ``max_curvature``, so that the IKD model can steer more than the plan
+    asks where the ground understeers)."""
+    return Ackermann(car).command_curvature_range()

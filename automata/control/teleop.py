@@ -58,7 +58,10 @@ class CollectStep:
         self.supervisor = Supervisor(
             cfg.supervisor, cfg.car, monitored=monitored_inputs(cfg, "collect")
         )
-        limits = self.supervisor.curvature_range
+        # The drives plan as the baseline does, within the plan's curvatures (car.max_curvature)
+        # and what the supervisor lets through; the IKD's headroom above them is the model's.
+        lo, hi = self.supervisor.curvature_range
+        limits = (max(lo, -cfg.car.max_curvature), min(hi, cfg.car.max_curvature))
         self.random = (
             RandomCollector(cfg, seed, route, curvature_range=limits) if drive == "random" else None
         )

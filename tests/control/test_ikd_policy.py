@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import tracemalloc
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from automata.messages import Command, ImuSample
 from automata.model_contract import IMU_WINDOW
 
 CAR = CarConfig()
+# The default car's servo clamp steers 0.45 / 0.9015 rad each way: about 1.68 1/m.
+SERVO_CURVATURE = math.tan(0.45 / 0.9015) / CAR.wheelbase
 PERIOD_NS = 5_000_000
 DESIRED = Command(2.0, 0.5)
 
@@ -68,7 +71,7 @@ def test_learned_uses_the_model_when_the_window_is_ready(
     out = policy.command(DESIRED, window, now)
     want = forward(learned_weights, [[DESIRED.speed, DESIRED.curvature]], window.window()[None])
     v = min(max(want[0, 0], 0.0), CAR.max_speed)
-    c = min(max(want[0, 1], -CAR.max_curvature), CAR.max_curvature)
+    c = min(max(want[0, 1], -SERVO_CURVATURE), SERVO_CURVATURE)
     assert out.source == "model"
     assert out.fallback is None
     assert out.command.speed == pytest.approx(v, abs=1e-5)
@@ -135,8 +138,8 @@ def test_broken_outputs_fall_back_to_the_baseline_and_are_counted(
     [
         (3.4, 0.2, Command(3.0, 0.2)),
         (-0.3, 0.2, Command(0.0, 0.2)),
-        (1.0, 1.6, Command(1.0, 1.35)),
-        (1.0, -1.9, Command(1.0, -1.35)),
+        (1.0, 1.9, Command(1.0, SERVO_CURVATURE)),
+        (1.0, -1.9, Command(1.0, -SERVO_CURVATURE)),
     ],
 )
 def test_plausible_outputs_beyond_the_limits_are_clamped(
@@ -149,6 +152,21 @@ def test_plausible_outputs_beyond_the_limits_are_clamped(
     assert out.command.speed == pytest.approx(want.speed, abs=1e-6)
     assert out.command.curvature == pytest.approx(want.curvature, abs=1e-6)
     assert policy.counters().clamped == 1
+
+
+def test_the_model_steers_beyond_the_plans_arcs_up_to_the_command_limit(tmp_path: Path) -> None:
+    """Past car.max_curvature (the plan's 1.35) the model's correction stands: turning the
+    plan's curvature on ground that understeers takes more steering than the plan asks. Only
+    the command limit (the servo's clamp, or car.max_command_curvature) holds it."""
+    weights = constant_weights("ablation", 1.0, 1.6)
+    free = policy_for(tmp_path, weights).command(DESIRED, None, 0)
+    assert free.command.curvature == pytest.approx(1.6, abs=1e-6)
+    assert not free.clamped
+    car = dataclasses.replace(CAR, max_command_curvature=1.4)
+    path = write_model(tmp_path / "held.onnx", weights)
+    held = IkdPolicy("ablation", OnnxIkdModel(path, "ablation"), car=car).command(DESIRED, None, 0)
+    assert held.command.curvature == pytest.approx(1.4, abs=1e-6)
+    assert held.clamped
 
 
 def test_the_ablation_needs_no_imu(tmp_path: Path) -> None:

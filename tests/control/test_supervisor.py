@@ -106,11 +106,22 @@ def test_reverse_speed_is_clipped_too() -> None:
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
-def test_curvature_is_clipped_to_max_curvature(sign: float) -> None:
+def test_curvature_is_clipped_to_the_command_limit(sign: float) -> None:
+    """What the servo clamp can steer (0.45 / 0.9015 rad each way, about 1.68 1/m), not the
+    plan's max_curvature: the IKD model may steer beyond the plan's arcs."""
     sup = make()
     out = sup.step(fresh(0), Command(0.0, sign * 9.0), 0)
-    assert out.command.curvature == sign * CAR.max_curvature
+    assert out.command.curvature == pytest.approx(sign * math.tan(0.45 / 0.9015) / 0.324)
+    assert abs(out.command.curvature) > CAR.max_curvature
     assert out.limits == (Limit.CURVATURE,)
+
+
+def test_max_command_curvature_holds_the_command_below_the_servo() -> None:
+    sup = Supervisor(SupervisorConfig(), CarConfig(max_command_curvature=1.5))
+    sup.step(fresh(0, joystick=joystick(deadman=False)), None, 0)
+    assert sup.curvature_range == (-1.5, 1.5)
+    out = sup.step(fresh(0), Command(0.0, -9.0), 0)
+    assert out.command.curvature == -1.5
 
 
 def test_curvature_is_limited_by_the_servo_clamp() -> None:

@@ -60,6 +60,7 @@ cars = st.sampled_from(
         CarConfig(),
         CarConfig(steering_angle_to_servo_offset=0.426, speed_to_erpm_offset=160.0),
         CarConfig(speed_to_erpm_gain=-5356.0, max_speed=8.0, max_decel=2.0, max_curvature=5.0),
+        CarConfig(max_curvature=1.0, max_command_curvature=1.2),
     ]
 )
 
@@ -93,7 +94,8 @@ def test_output_is_finite_bounded_and_ramped(
         assert v_lo - EPS <= v <= v_hi + EPS
         assert c_lo - EPS <= c <= c_hi + EPS
         assert abs(v) <= car.max_speed + EPS
-        assert abs(c) <= car.max_curvature + EPS
+        if car.max_command_curvature is not None:
+            assert abs(c) <= car.max_command_curvature + EPS
 
         # The ramp, over the same effective dt the supervisor may use.
         dt = 0.0 if clock is None or now <= clock else min((now - clock) / 1e9, MAX_STEP_DT)
