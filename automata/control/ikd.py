@@ -342,6 +342,7 @@ class IkdPolicy:
         "_not_ready",
         "_on_baseline",
         "_out_of_range",
+        "_out_of_range_curvature",
         "_stop",
         "_uncertain",
         "curvature_range",
@@ -371,6 +372,8 @@ class IkdPolicy:
         # The model may steer beyond the plan's arcs (car.max_curvature): making up for
         # understeer is what it is for. It is held to what the supervisor lets through.
         self.curvature_range = Ackermann(car).command_curvature_range()
+        lo, hi = self.curvature_range
+        self._out_of_range_curvature = OUT_OF_RANGE_FACTOR * max(-lo, hi)
         self._model_steps = self._not_ready = self._stop = 0
         self._non_finite = self._out_of_range = self._clamped = 0
         self._uncertain = self._on_baseline = 0
@@ -425,9 +428,7 @@ class IkdPolicy:
         if not (math.isfinite(v) and math.isfinite(c)):
             self._non_finite += 1
             return PolicyOutput(desired, "baseline", "model output is not finite")
-        if abs(v) > OUT_OF_RANGE_FACTOR * self.max_speed or abs(c) > OUT_OF_RANGE_FACTOR * max(
-            -self.curvature_range[0], self.curvature_range[1]
-        ):
+        if abs(v) > OUT_OF_RANGE_FACTOR * self.max_speed or abs(c) > self._out_of_range_curvature:
             self._out_of_range += 1
             return PolicyOutput(desired, "baseline", "model output is out of range")
         v_c = min(max(v, 0.0), self.max_speed)

@@ -81,7 +81,8 @@ class RandomCollector:
         *,
         curvature_range: tuple[float, float],
     ) -> None:
-        """``curvature_range``: what the supervisor lets through (the arc actually driven)."""
+        """``curvature_range``: the curvatures it drives, the plan's (``car.max_curvature``)
+        within what the supervisor lets through."""
         col = cfg.collect
         self.driver = RandomDriver(col, seed)
         self.arcs = ArcClearance(

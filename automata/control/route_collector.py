@@ -74,7 +74,8 @@ class RouteCollector:
         *,
         curvature_range: tuple[float, float],
     ) -> None:
-        """``curvature_range``: what the supervisor lets through (the arc actually driven)."""
+        """``curvature_range``: the curvatures it drives, the plan's (``car.max_curvature``)
+        within what the supervisor lets through."""
         self.collect = cfg.collect
         self.route = route
         self.tracker = Tracker(

@@ -72,7 +72,6 @@ from automata.messages import (
 # accelerate, so the ramp is computed over at most this long (four periods at 40 Hz).
 MAX_STEP_DT = 0.1  # s
 
-
 _NS_PER_S = 1_000_000_000
 
 
@@ -288,7 +287,9 @@ class Supervisor:
             Input.VESC: round(config.vesc_max_age * _NS_PER_S),
         }
         self.speed_range = _speed_range(car)
-        self.curvature_range = _curvature_range(car)
+        # The servo's, not the plan's max_curvature: the IKD model may steer more than the plan
+        # asks where the ground understeers (car.max_command_curvature holds it lower).
+        self.curvature_range = Ackermann(car).command_curvature_range()
         self._last = SupervisorOutput(Command(0.0, 0.0), State.DISARMED, brake=True)
         self._last_now_ns: int | None = None
         self._estop = False
@@ -548,10 +549,3 @@ def _speed_range(car: CarConfig) -> tuple[float, float]:
     """Speeds allowed by ``max_speed`` and by what the VESC's ERPM limit can express."""
     lo, hi = Ackermann(car).speed_range()
     return max(-car.max_speed, min(lo, 0.0)), min(car.max_speed, max(hi, 0.0))
-
-
-def _curvature_range(car: CarConfig) -> tuple[float, float]:
-    """Curvatures allowed: what the servo clamp can steer, within ``max_command_curvature``
-    (above the planner's ``max_curvature``, so that the IKD model can steer more than the plan
-    asks where the ground understeers)."""
-    return Ackermann(car).command_curvature_range()
