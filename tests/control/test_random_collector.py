@@ -157,3 +157,16 @@ def test_random_driver_redraw_ends_the_hold() -> None:
     assert again != first
     assert d.command(2_500_000_000) == again
     assert d.command(3_000_000_000) != again
+
+
+def test_the_collector_drives_the_plans_curvatures_not_the_models_headroom() -> None:
+    """The supervisor passes what the servo can steer (the IKD model's headroom past the plan);
+    the random drive, its steer-back and its arcs keep to the plan's car.max_curvature, so a
+    collection is the same whatever the command limit."""
+    step = CollectStep(random_config(**STRAIGHT_2), seed=1)
+    c = step.cfg.car.max_curvature
+    assert step.random is not None
+    assert step.random.curvature_range == (-c, c)
+    lo, hi = step.supervisor.curvature_range
+    assert lo < -c
+    assert hi > c
