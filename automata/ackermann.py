@@ -121,6 +121,14 @@ class Ackermann:
             return c_lo, c_hi
         return max(-limit, c_lo), min(limit, c_hi)
 
+    def plan_curvature_range(self) -> tuple[float, float]:
+        """The curvatures the car's own drives plan within: ``max_curvature`` (the baseline's
+        arcs, the collectors), within what may be commanded. The IKD model's correction alone
+        uses the headroom between the two."""
+        lo, hi = self.command_curvature_range()
+        limit = self.car.max_curvature
+        return max(-limit, lo), min(limit, hi)
+
     def _speed_at(self, erpm: float) -> float:
         c = self.car
         return (erpm - c.speed_to_erpm_offset) / c.speed_to_erpm_gain

@@ -15,11 +15,10 @@ baseline always asks to drive, and the VESC's ERPM follows its command.
   baseline's speed with the newest sample's gyro z as curvature, so a SET_SERVO_POS says
   which packet its step read. The latency is the time to the first such frame.
 - the same in two legs, from the runtime's recording (its host receive time of each IMU
-  sample, on the same monotonic clock): IMU delivery, the packet written -> read by the
-  runtime (the kernel's pty and the runtime's wake-up); and in the process + VESC delivery,
-  read -> the command read on the VESC's pty (the step, its write, the pty back and the
-  fake's wake-up). On the car the second pty hop is a USB write to the VESC instead, which no
-  process of this machine has to wake up for.
+  sample, on the same monotonic clock): written -> runtime read (the kernel's pty and the
+  runtime's wake-up), and runtime read -> VESC, the command read on the VESC's pty (the step,
+  its write, the pty back and the fake's wake-up). On the car the second pty hop is a USB
+  write to the VESC instead, which no process of this machine has to wake up for.
 - motor frame interval: the time between successive motor frames (SET_RPM or the brake) read
   on the VESC's pty, commands and keepalives alike; command period: the time between frames
   that carry a new step's command (the servo changed: each step's marker differs), and its
@@ -36,8 +35,7 @@ baseline always asks to drive, and the VESC's ERPM follows its command.
   (negative needs root: the table shows the niceness the process got); ``--fifo PRIO`` runs
   it at that real-time priority instead (``chrt -f``: what the unit's commented
   ``CPUSchedulingPolicy=fifo`` drop-in would do; the table shows the priority it got). The
-  hog and the fakes
-  run at this process's own (0).
+  hog and the fakes run at this process's own (0).
 
 ``--before CHECKOUT`` runs the same phases first with the runtime of another checkout (its
 ``automata`` package on PYTHONPATH, e.g. /work/main; the fakes stay this checkout's) and

@@ -149,3 +149,22 @@ def test_curvature_round_trip_inside_the_clamp(curvature: float) -> None:
 @given(st.floats(-1e6, 1e6))
 def test_servo_always_within_clamp(curvature: float) -> None:
     assert CAR.servo_min <= ACK.to_servo(curvature) <= CAR.servo_max
+
+
+def test_the_plan_keeps_to_max_curvature_and_the_command_to_the_servo() -> None:
+    """The baseline's arcs and the collectors plan within max_curvature; what may be commanded
+    (the IKD model's correction) reaches what the servo clamp can steer, or
+    max_command_curvature; on a lopsided servo both stop at its shorter side."""
+    servo = math.tan(0.45 / 0.9015) / 0.324
+    a = Ackermann(CAR)
+    assert a.plan_curvature_range() == (-CAR.max_curvature, CAR.max_curvature)
+    assert a.command_curvature_range() == pytest.approx((-servo, servo))
+    held = Ackermann(CarConfig(max_command_curvature=1.5))
+    assert held.command_curvature_range() == (-1.5, 1.5)
+    # Offset 0.426: 0.376 of servo travel to the left, 0.524 to the right.
+    left = math.tan(0.376 / 0.9015) / 0.324
+    lopsided = Ackermann(CarConfig(steering_angle_to_servo_offset=0.426, max_curvature=1.36))
+    assert lopsided.plan_curvature_range() == pytest.approx((-1.36, 1.36))
+    assert lopsided.command_curvature_range()[1] == pytest.approx(left)
+    tight = Ackermann(CarConfig(steering_angle_to_servo_offset=0.426, max_curvature=10.0))
+    assert tight.plan_curvature_range() == tight.command_curvature_range()

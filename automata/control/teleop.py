@@ -15,6 +15,7 @@ their checks read (``monitored_inputs(cfg, "collect")``).
 
 from __future__ import annotations
 
+from automata.ackermann import Ackermann
 from automata.config import Config, JoystickConfig, route_file
 from automata.control.collect_status import CollectCounters, CollectResult, CollectStatus
 from automata.control.latency import ModelLatency
@@ -58,10 +59,8 @@ class CollectStep:
         self.supervisor = Supervisor(
             cfg.supervisor, cfg.car, monitored=monitored_inputs(cfg, "collect")
         )
-        # The drives plan as the baseline does, within the plan's curvatures (car.max_curvature)
-        # and what the supervisor lets through; the IKD's headroom above them is the model's.
-        lo, hi = self.supervisor.curvature_range
-        limits = (max(lo, -cfg.car.max_curvature), min(hi, cfg.car.max_curvature))
+        # The drives plan as the baseline does; the headroom above is the IKD model's.
+        limits = Ackermann(cfg.car).plan_curvature_range()
         self.random = (
             RandomCollector(cfg, seed, route, curvature_range=limits) if drive == "random" else None
         )
