@@ -33,6 +33,7 @@ from automata.config import ConfigError
 
 if TYPE_CHECKING:
     from automata.bench.experiment import ExperimentConfig
+    from automata.bench.fast import LapResult
 
 DEFAULT_OUT = Path("bench-experiment")  # relative to where the command is typed
 # fast.TRACKS' names (a test keeps them equal): not imported, fast pulls in the whole runtime.
@@ -444,6 +445,8 @@ def _run_lap(args: argparse.Namespace) -> int:
     except (IkdError, ConfigError) as e:
         return _fail("lap", str(e), exit_codes.USAGE)
     wall = time.perf_counter() - t0
+    # The same lap (seed, terrain) by the baseline: the pace is judged against it.
+    base = None if args.mode == "baseline" else run_lap(replace(spec, mode="baseline", model=None))
     failures = [{"turn": f.turn, "kind": f.kind, "t": round(f.t, 3)} for f in r.failures]
     if args.json:
         print(
@@ -458,9 +461,15 @@ def _run_lap(args: argparse.Namespace) -> int:
                     "failed_turns": sorted(r.failed_turns),
                     "cross_track_mean_m": r.cross_track_mean,
                     "model_share": r.model_share,
-                    "blend_mean": r.blend_mean if math.isfinite(r.blend_mean) else None,
+                    "blend_mean": _finite(r.blend_mean),
                     "sim_seconds": r.sim_seconds,
                     "wall_seconds": wall,
+                    **_lap_pace(r),
+                    "baseline": None if base is None else _lap_pace(base),
+                    "lap_time_ratio": None if base is None else _finite(r.lap_time / base.lap_time),
+                    "ground_speed_ratio": None
+                    if base is None
+                    else _finite(r.ground_speed_mean / base.ground_speed_mean),
                 }
             )
         )
@@ -472,6 +481,14 @@ def _run_lap(args: argparse.Namespace) -> int:
         f"simulated, {wall:.2f} s wall ({r.sim_seconds / wall:.0f}x real time)"
     )
     print(f"  failed turns: {what}")
+    print(f"  {_pace_line(r)}")
+    if base is not None:
+        print(
+            f"  the baseline on the same lap: {_pace_line(base)}, "
+            f"{len(base.failed_turns)} failed turns; lap time / baseline's "
+            f"{r.lap_time / base.lap_time:.3f}, ground speed / baseline's "
+            f"{r.ground_speed_mean / base.ground_speed_mean:.3f}"
+        )
     print(
         f"  mean cross-track error {r.cross_track_mean:.3f} m (max {r.cross_track_max:.2f}); "
         f"model command on {100 * r.model_share:.0f}% of steps"
@@ -479,6 +496,28 @@ def _run_lap(args: argparse.Namespace) -> int:
     if math.isfinite(r.blend_mean):
         print(f"  the baseline's mean weight in the ensemble's command {r.blend_mean:.3f}")
     return exit_codes.OK
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _lap_pace(r: LapResult) -> dict[str, float | None]:
+    return {
+        "lap_time_s": _finite(r.lap_time),
+        "ground_speed": _finite(r.ground_speed_mean),
+        "plan_speed": _finite(r.plan_speed_mean),
+        "command_speed": _finite(r.command_speed_mean),
+        "speed_held": _finite(r.speed_held),
+    }
+
+
+def _pace_line(r: LapResult) -> str:
+    return (
+        f"pace: lap time {r.lap_time:.2f} s at the pace driven (failures' jumps left out), "
+        f"ground speed {r.ground_speed_mean:.2f} m/s, {r.speed_held:.2f} of the plan's "
+        f"{r.plan_speed_mean:.2f} (sent {r.command_speed_mean:.2f})"
+    )
 
 
 # --- wire-lap -----------------------------------------------------------------------------

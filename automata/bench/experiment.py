@@ -733,6 +733,7 @@ def write_outputs(result: ExperimentResult) -> list[Path]:
                 )
             )
         written.append(plots.plot_failure_rates(summary, plot_dir / f"{name}_failure_rates.png"))
+        written.append(plots.plot_pace(summary, plot_dir / f"{name}_pace.png"))
     return written
 
 

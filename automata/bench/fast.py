@@ -132,11 +132,46 @@ class LapResult:
     # An ensemble's mean baseline weight over its model steps (uncertainty_blend); NaN for a
     # plain model or the baseline.
     blend_mean: float = math.nan
+    # The pace, means over the lap's control steps (m/s): the simulator's true ground speed,
+    # the plan's (u_B, the time-optimal speed on the chosen arc; NaN before the first pose) and
+    # what went to the VESC. A controller that fails fewer turns by driving slower than the
+    # plan shows it here.
+    ground_speed_mean: float = math.nan
+    plan_speed_mean: float = math.nan
+    command_speed_mean: float = math.nan
+    # m along the path the car drove itself (Simulator.driven), and the path's length
+    driven: float = math.nan
+    track_length: float = math.nan
 
     @property
     def failed_turns(self) -> frozenset[str]:
         """Turns that failed at least once in this lap (a trial of a turn fails or not)."""
         return frozenset(f.turn for f in self.failures)
+
+    @property
+    def pace(self) -> float:
+        """The pace the car drove, m/s along the path: its own progress over the lap's time.
+
+        A failure puts the car back past the turn it failed, which shortens the lap itself: a
+        controller that fails often would lap faster than one that drives every turn. Its own
+        progress leaves those jumps out, and the time keeps what the failures cost (the wait
+        before a stuck car is declared stuck, the start from rest)."""
+        return self.driven / self.sim_seconds if self.sim_seconds > 0.0 else math.nan
+
+    @property
+    def lap_time(self) -> float:
+        """s a whole lap takes at this lap's pace (the track's length over ``pace``): the
+        lap's own time when it had no failure, and comparable between controllers when it had."""
+        pace = self.pace
+        return self.track_length / pace if pace > 0.0 else math.nan
+
+    @property
+    def speed_held(self) -> float:
+        """The achieved ground speed as a share of the plan's (1: the car drove the plan's
+        pace; the baseline falls short only by the car's lag)."""
+        if not self.plan_speed_mean > 0.0:
+            return math.nan
+        return self.ground_speed_mean / self.plan_speed_mean
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,6 +317,9 @@ def run_lap(
     failures: list[FailureRecord] = []
     offsets: list[float] = []
     trace: list[tuple[float, float]] = []
+    ground_speeds: list[float] = []
+    plan_speeds: list[float] = []
+    command_speeds: list[float] = []
     steps = 0
     for ticks, due_odom, due_pose, due_scan, due_control in schedule.events():
         while ticks > 0:
@@ -307,6 +345,10 @@ def run_lap(
         if due_control:
             result = assembly.step(StepInputs(imu, pose, scan, odom), sim.now_ns)
             command = result.final.command
+            ground_speeds.append(sim.state.speed)
+            command_speeds.append(command.speed)
+            if result.decision is not None:
+                plan_speeds.append(result.decision.command.speed)
             loc = sim.location
             if loc is not None:
                 offsets.append(abs(loc.offset))
@@ -329,7 +371,16 @@ def run_lap(
         model_share=model_steps / steps if steps else 0.0,
         blend_mean=counters.blend_mean if counters.blending else math.nan,
         trace=np.asarray(trace, dtype=np.float32).reshape(-1, 2),
+        ground_speed_mean=_mean(ground_speeds),
+        plan_speed_mean=_mean(plan_speeds),
+        command_speed_mean=_mean(command_speeds),
+        driven=sim.driven,
+        track_length=track.length,
     )
+
+
+def _mean(values: list[float]) -> float:
+    return float(np.mean(values)) if values else math.nan
 
 
 @dataclass(frozen=True, slots=True)

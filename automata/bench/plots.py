@@ -3,7 +3,8 @@
 - ``plot_trajectories``: one target speed on one track, every lap of every controller over the
   path and the walls, one colour per controller, and at each turn label a circle per controller
   whose size grows with the laps that failed there (as in the paper's trajectory figures);
-- ``plot_failure_rates``: bar charts of the failure rate per target speed and per turn.
+- ``plot_failure_rates``: bar charts of the failure rate per target speed and per turn;
+- ``plot_pace``: the failure rate against the lap time, a line per controller (the Pareto view).
 """
 
 from __future__ import annotations
@@ -137,6 +138,38 @@ def plot_failure_rates(summary: TrackSummary, path: Path) -> Path:
         ax.set_ylim(0.0, 1.0)
         ax.grid(True, axis="y", alpha=0.3)
     left.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def plot_pace(summary: TrackSummary, path: Path) -> Path:
+    """Failure rate against mean lap time, one line per controller over its target speeds.
+
+    The Pareto view: a controller is better than the baseline only where its line lies below
+    the baseline's at the same lap time; one that fails less by driving slower sits on or
+    above the baseline's line, further right."""
+    fig = _figure(6.5, 4.5)
+    ax = fig.subplots()
+    for mode, c in summary.controllers.items():
+        rates = c.failure_rate_per_speed()
+        pts = [
+            (t, r, v)
+            for t, r, v in zip(c.lap_time, rates, summary.speeds, strict=True)
+            if math.isfinite(t) and math.isfinite(r)
+        ]
+        if not pts:
+            continue
+        pts.sort()
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=_colour(mode), label=mode)
+        for t, r, v in (pts[0], pts[-1]):
+            ax.annotate(f"{v:.1f}", (t, r), textcoords="offset points", xytext=(4, 4), fontsize=7)
+    ax.set_xlabel("mean lap time at the pace driven (s)")
+    ax.set_ylabel("failed turns / turns attempted")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(f"{summary.track}: failures against pace (labels: target m/s)", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     return path

@@ -3,9 +3,12 @@
 ``summarise`` turns fast-mode laps into one ``TrackSummary`` per track: for each controller the
 number of laps in which each turn failed, per target speed (a turn is one trial per lap, as in
 the paper's "failed turns out of 10 trials"), the overall turn success rate, the mean cross-track
-error and how often the model's command was used. ``paper_layout`` writes the counts in the
-layout of the paper's table (``PAPER``), so the two can be read side by side; ``format_text`` and
-``format_markdown`` print them next to each other. Pure: no I/O.
+error, how often the model's command was used, and the pace per target speed: the mean lap time
+(at the pace driven, ``LapResult.lap_time``), the achieved ground speed and the plan's speed,
+each beside the baseline's, and the failed turns at equal pace (``automata.bench.pace``).
+``paper_layout`` writes the counts in the layout of the paper's table (``PAPER``), so the two
+can be read side by side; ``format_text`` and ``format_markdown`` print them next to each other.
+Pure: no I/O.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 from automata.bench.fast import LapResult
+from automata.bench.pace import EqualPace, equal_pace
 
 # The IKD paper's results (Xiao, Biswas, Stone, RA-L 2021; the figure scripts of ut-amrl/ikd):
 # failed turns out of 10 trials per speed (rows) and turn (columns), and the success rates.
@@ -101,6 +105,11 @@ class ControllerSummary:
     model_share: float  # control steps on the model's command, mean over laps
     blend_mean: float  # an ensemble's mean baseline weight, mean over laps (NaN: no blend)
     paper_success_rate: float | None  # from the paper's table at these speeds (see summarise)
+    # [speed]: means over the laps (NaN where no lap was driven)
+    lap_time: tuple[float, ...] = ()  # s, at the pace driven (LapResult.lap_time)
+    ground_speed: tuple[float, ...] = ()  # m/s, the simulator's truth
+    plan_speed: tuple[float, ...] = ()  # m/s, u_B's
+    command_speed: tuple[float, ...] = ()  # m/s, what went to the VESC
 
     @property
     def attempts(self) -> int:
@@ -128,6 +137,16 @@ class ControllerSummary:
         if not self.failed or not total:
             return []
         return [sum(col) / total for col in zip(*self.failed, strict=True)]
+
+    def failed_per_speed(self) -> list[int]:
+        return [sum(row) for row in self.failed]
+
+    def speed_held(self) -> list[float]:
+        """[speed]: the achieved ground speed over the plan's."""
+        return [
+            g / p if p > 0.0 else math.nan
+            for g, p in zip(self.ground_speed, self.plan_speed, strict=True)
+        ]
 
 
 @dataclass(frozen=True, slots=True)
@@ -171,6 +190,27 @@ class TrackSummary:
             return None
         return self.controllers[mode].failed_turns / base.failed_turns
 
+    def pace_ratios(self, mode: str) -> tuple[list[float], list[float]] | None:
+        """[speed]: ``mode``'s mean lap time and achieved ground speed over the baseline's at
+        the same target speed (None: no baseline on this track)."""
+        base = self.controllers.get("baseline")
+        if base is None:
+            return None
+        c = self.controllers[mode]
+        return (
+            [_over(a, b) for a, b in zip(c.lap_time, base.lap_time, strict=True)],
+            [_over(a, b) for a, b in zip(c.ground_speed, base.ground_speed, strict=True)],
+        )
+
+    def equal_pace(self, mode: str) -> EqualPace | None:
+        """``mode``'s failed turns against the baseline's interpolated to the same lap times
+        (None: no baseline on this track)."""
+        base = self.controllers.get("baseline")
+        if base is None:
+            return None
+        c = self.controllers[mode]
+        return equal_pace(c.lap_time, c.failed_per_speed(), base.lap_time, base.failed_per_speed())
+
     def paper_success_rate(self, mode: str) -> float | None:
         """The paper's success rate over this summary's speeds (at all of the paper's speeds,
         its published rate to rounding: 1 - 381/800 = 0.524 for the seen baseline)."""
@@ -180,6 +220,10 @@ class TrackSummary:
             return None
         trials = int(paper["trials_per_turn"]) * len(table) * len(table[0])
         return 1.0 - sum(sum(r) for r in table) / trials
+
+
+def _over(a: float, b: float) -> float:
+    return a / b if math.isfinite(a) and math.isfinite(b) and b > 0.0 else math.nan
 
 
 def speed_key(speed: float) -> float:
@@ -209,9 +253,11 @@ def summarise(
         laps = by_mode[mode]
         failed = [[0] * len(turns) for _ in keys]
         count = [0] * len(keys)
+        at_speed: list[list[LapResult]] = [[] for _ in keys]
         for r in laps:
             i = row[speed_key(r.speed)]
             count[i] += 1
+            at_speed[i].append(r)
             for t in r.failed_turns:
                 if t not in column:
                     raise ValueError(f"lap {r.trial} at {r.speed} m/s: unknown turn {t!r}")
@@ -227,6 +273,10 @@ def summarise(
             model_share=sum(r.model_share for r in laps) / len(laps) if laps else math.nan,
             blend_mean=_mean_finite(r.blend_mean for r in laps),
             paper_success_rate=shell.paper_success_rate(mode),
+            lap_time=tuple(_mean_finite(r.lap_time for r in rs) for rs in at_speed),
+            ground_speed=tuple(_mean_finite(r.ground_speed_mean for r in rs) for rs in at_speed),
+            plan_speed=tuple(_mean_finite(r.plan_speed_mean for r in rs) for rs in at_speed),
+            command_speed=tuple(_mean_finite(r.command_speed_mean for r in rs) for rs in at_speed),
         )
     return dataclasses.replace(shell, controllers=out)
 
@@ -274,11 +324,85 @@ def to_json(s: TrackSummary) -> dict[str, Any]:
                 "failure_rate_per_turn": c.failure_rate_per_turn(),
                 "paper_failed_turns": s.paper_table(mode),
                 "failure_ratio": s.failure_ratio(mode),
+                **_pace_json(s, mode),
             }
             for mode, c in s.controllers.items()
         },
         "paper_failure_ratio": s.paper_ratio,
     }
+
+
+def _pace_json(s: TrackSummary, mode: str) -> dict[str, Any]:
+    c = s.controllers[mode]
+    ratios = s.pace_ratios(mode)
+    eq = s.equal_pace(mode)
+    return {
+        "lap_time_s": list(c.lap_time),
+        "ground_speed": list(c.ground_speed),
+        "plan_speed": list(c.plan_speed),
+        "command_speed": list(c.command_speed),
+        "speed_held": c.speed_held(),
+        "lap_time_ratio": None if ratios is None else ratios[0],
+        "ground_speed_ratio": None if ratios is None else ratios[1],
+        "equal_pace": None
+        if eq is None
+        else {
+            "failed_turns": eq.failures,
+            "baseline_failed_turns": eq.baseline,
+            "ratio": eq.ratio,
+            "speeds_outside_baseline": eq.outside,
+        },
+    }
+
+
+def pace_lines(s: TrackSummary) -> list[str]:
+    """Per target speed, each controller's mean lap time and achieved ground speed (the share
+    of the plan's it held in brackets), and each one's failures at equal pace."""
+    name_w = max(10, *(len(m) for m in s.controllers))
+    cols = "".join(f" {m:>{max(len(m), 17)}}" for m in s.controllers)
+    lines = ["pace: mean lap time s / achieved ground speed m/s (its share of the plan's)"]
+    lines.append(f"  m/s{cols}")
+    for i, v in enumerate(s.speeds):
+        cells = ""
+        for m, c in s.controllers.items():
+            cell = f"{c.lap_time[i]:5.2f} / {c.ground_speed[i]:4.2f} ({c.speed_held()[i]:4.2f})"
+            cells += f" {cell:>{max(len(m), 17)}}"
+        lines.append(f"  {v:3.1f}{cells}")
+    for mode in s.controllers:
+        if mode == "baseline":
+            continue
+        lines.append(f"  {mode:<{name_w}} {_pace_verdict(s, mode)}")
+    return lines
+
+
+def _pace_cells(s: TrackSummary, mode: str) -> tuple[str, str, str]:
+    """The rates table's pace columns: the worst speed's lap time over the baseline's, the
+    mean share of the plan's speed held, the failures at equal pace over the baseline's."""
+    ratios = s.pace_ratios(mode)
+    eq = s.equal_pace(mode)
+    laps = [r for r in ratios[0] if math.isfinite(r)] if ratios is not None else []
+    held = [h for h in s.controllers[mode].speed_held() if math.isfinite(h)]
+    return (
+        f"{max(laps):.3f}" if laps else "-",
+        f"{sum(held) / len(held):.3f}" if held else "-",
+        "-" if eq is None else _ratio(eq.ratio),
+    )
+
+
+def _pace_verdict(s: TrackSummary, mode: str) -> str:
+    ratios = s.pace_ratios(mode)
+    eq = s.equal_pace(mode)
+    if ratios is None or eq is None:
+        return "no baseline on this track"
+    laps = [r for r in ratios[0] if math.isfinite(r)]
+    worst = f"{max(laps):.3f}" if laps else "-"
+    text = (
+        f"lap time / baseline's: worst speed {worst}; failed turns at equal pace "
+        f"{eq.failures:g} against the baseline's {eq.baseline:.1f} ({_ratio(eq.ratio)})"
+    )
+    if eq.outside:
+        text += f", {eq.outside} speed(s) beyond the baseline's lap times"
+    return text
 
 
 def _pct(x: float | None) -> str:
@@ -319,7 +443,28 @@ def format_text(s: TrackSummary) -> str:
         key = RATIO_REFERENCE[s.track]
         lines.append(f"  /base: failed turns against the baseline's; paper ({key}): {ratio:.3f}")
     lines += [f"  {line}" for line in _blend_lines(s)]
+    lines += ["", *pace_lines(s)]
     return "\n".join(lines)
+
+
+def _pace_markdown(s: TrackSummary) -> list[str]:
+    """The pace table: per speed, each controller's lap time and ground speed (and the share
+    of the plan's speed it held), then each one's failures at equal pace."""
+    modes = list(s.controllers)
+    out = [
+        "Pace: mean lap time (s) / achieved ground speed (m/s) (share of the plan's speed held)",
+        "",
+        "| m/s | " + " | ".join(modes) + " |",
+        "|---:|" + "---:|" * len(modes),
+    ]
+    for i, v in enumerate(s.speeds):
+        cells = [
+            f"{c.lap_time[i]:.2f} / {c.ground_speed[i]:.2f} ({c.speed_held()[i]:.2f})"
+            for c in s.controllers.values()
+        ]
+        out.append(f"| {v:.1f} | " + " | ".join(cells) + " |")
+    verdicts = [f"- {m}: {_pace_verdict(s, m)}" for m in modes if m != "baseline"]
+    return [*out, "", *verdicts] if verdicts else out
 
 
 def _blend_lines(s: TrackSummary) -> list[str]:
@@ -336,25 +481,29 @@ def format_markdown(s: TrackSummary) -> str:
     """The same as ``format_text`` as Markdown tables (for the README)."""
     out = [f"### {s.track}: failed turns out of {s.laps_per_setting} laps per speed", ""]
     ratio = s.paper_ratio
-    if ratio is None:
-        out.append("| controller | success | paper | mean cross-track error | model used |")
-        out.append("|---|---:|---:|---:|---:|")
-    else:
+    head = "| controller | success | paper | mean cross-track error | model used |"
+    if ratio is not None:
         key = RATIO_REFERENCE[s.track]
-        out.append(
-            "| controller | success | paper | mean cross-track error | model used | "
-            f"failed turns / baseline's (paper, {key}: {ratio:.3f}) |"
-        )
-        out.append("|---|---:|---:|---:|---:|---:|")
+        head += f" failed turns / baseline's (paper, {key}: {ratio:.3f}) |"
+    paced = "baseline" in s.controllers
+    if paced:
+        head += " lap time / baseline's, worst speed | speed held | at equal pace / baseline's |"
+    out.append(head)
+    out.append("|---|" + "---:|" * (head.count("|") - 2))
     for mode, c in s.controllers.items():
         line = (
             f"| {mode} | {_pct(c.success_rate)} | {_pct(c.paper_success_rate)} | "
             f"{c.cross_track_mean:.3f} m | {_pct(c.model_share)} |"
         )
-        out.append(line + (f" {_ratio(s.failure_ratio(mode))} |" if ratio is not None else ""))
+        if ratio is not None:
+            line += f" {_ratio(s.failure_ratio(mode))} |"
+        if paced:
+            line += " " + " | ".join(_pace_cells(s, mode)) + " |"
+        out.append(line)
     blends = _blend_lines(s)
     if blends:
         out += ["", *blends]
+    out += ["", *_pace_markdown(s)]
     for mode, c in s.controllers.items():
         paper = s.paper_table(mode)
         out += ["", f"**{mode}** (bench" + (" \\| paper)" if paper else ")"), ""]

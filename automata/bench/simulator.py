@@ -146,6 +146,9 @@ class Simulator:
         self._location: PathLocation | None = None
         self.distance = 0.0
         """Unwrapped progress along the path since the start, m (jumps forward on restarts)."""
+        self.driven = 0.0
+        """The part of ``distance`` the car drove itself, m: the restarts' jumps left out, so
+        ``driven / time`` is the pace it drove, however often it was carried past a turn."""
         if track is not None:
             self._location = track.locate(start[0], start[1])
             s0 = self._location.s
@@ -254,6 +257,8 @@ class Simulator:
             length = track.length
             ds = (loc.s - prev.s + length / 2) % length - length / 2
             self.distance += ds
+            if not jumped:
+                self.driven += ds
             if self.config.jitter_per_lap:
                 self.terrain = self.terrain.for_lap(self._terrain_lap0 + self.lap)
         self._location = loc

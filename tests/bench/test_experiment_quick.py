@@ -96,6 +96,7 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
     assert data["laps"] == len(quick.laps)
     assert data["laps_per_second"] > 0
     back = data["tracks"]["backyard"]["controllers"]
+    back_speeds = data["tracks"]["backyard"]["speeds"]
     assert set(back) == {"baseline", "ablation", "learned"}
     for c in back.values():
         assert len(c["failed_turns"]) == len(quick.config.backyard_speeds)
@@ -103,6 +104,13 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
         assert 0.0 <= c["success_rate"] <= 1.0
         assert c["cross_track_mean_m"] > 0.0
         assert c["paper_failed_turns"] is not None
+        # Pace beside failures: every speed's lap time and ground speed, against the baseline's.
+        assert all(t > 0.0 for t in c["lap_time_s"])
+        assert all(0.0 < g < v + 0.5 for g, v in zip(c["ground_speed"], back_speeds, strict=True))
+        assert all(0.0 < h < 1.2 for h in c["speed_held"])
+        assert c["equal_pace"]["baseline_failed_turns"] >= 0.0
+    assert back["baseline"]["lap_time_ratio"] == [1.0] * len(back_speeds)
+    assert back["baseline"]["equal_pace"]["ratio"] in (None, 1.0)
     assert set(data["tracks"]["indoor"]["controllers"]) == {"baseline", "learned"}
     hall = data["tracks"][HALL]
     assert hall["turns"] == ["T1", "T2", "T3", "T4", "T5"]
@@ -132,6 +140,7 @@ def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) 
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "plots" / "indoor_failure_rates.png").stat().st_size > 1000
     assert (out / "plots" / "hall_failure_rates.png").stat().st_size > 1000
+    assert (out / "plots" / "backyard_pace.png").stat().st_size > 1000
     assert (out / "plots" / "hall_2.2.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "== hall:" in text
     assert "hall_learned" in text
@@ -214,6 +223,9 @@ def test_cli_lap_and_collect(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     lap = json.loads(capsys.readouterr().out)
     assert lap["completed"] is True
     assert lap["failures"]  # 2.5 m/s on the backyard fails some turn
+    assert lap["baseline"] is None  # the baseline is its own reference
+    assert lap["lap_time_s"] > lap["sim_seconds"]  # the jumps past its failures left out
+    assert 0.0 < lap["ground_speed"] < lap["plan_speed"] <= 2.5
     out = tmp_path / "rec" / "data.mcap"
     assert main(["bench", "collect", "--out", str(out), "--minutes", "0.1", "--seed", "3"]) == 0
     assert out.is_file()
@@ -233,6 +245,21 @@ def test_cli_lap_and_collect(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert figures["coverage_achieved"]["cells_covered"] > 0
     assert main([*walled, "--drive", "route"]) == exit_codes.USAGE  # a route drive needs a track
     assert main(["bench", "lap", "--speed", "2.0", "--mode", "learned"]) == exit_codes.USAGE
+
+
+def test_cli_lap_judges_a_model_against_the_baseline_on_the_same_lap(
+    quick: ExperimentResult, capsys: pytest.CaptureFixture[str]
+) -> None:
+    model = str(quick.models.learned)
+    assert main(["bench", "lap", "--speed", "2.0", "--mode", "learned", "--model", model]) == 0
+    text = capsys.readouterr().out
+    assert "the baseline on the same lap: pace: lap time" in text
+    argv = ["bench", "lap", "--speed", "2.0", "--mode", "learned", "--model", model, "--json"]
+    assert main(argv) == 0
+    lap = json.loads(capsys.readouterr().out)
+    base = lap["baseline"]
+    assert lap["lap_time_ratio"] == pytest.approx(lap["lap_time_s"] / base["lap_time_s"])
+    assert lap["ground_speed_ratio"] == pytest.approx(lap["ground_speed"] / base["ground_speed"])
 
 
 def test_model_comparison_sees_weights_not_dates(quick: ExperimentResult, tmp_path: Path) -> None:

@@ -131,7 +131,7 @@ def test_hall_shows_each_controllers_failures_against_the_baseline() -> None:
     # The backyard's and the indoor track's tables look as before (no ratio column).
     yard = summarise([], "backyard", TURNS, [2.0], ["baseline", "learned"], 1)
     assert "/base" not in format_text(yard)
-    assert "baseline's" not in format_markdown(yard)
+    assert "failed turns / baseline's (paper" not in format_markdown(yard)
 
 
 def test_a_blending_controller_reports_its_mean_baseline_weight() -> None:
