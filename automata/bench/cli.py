@@ -540,6 +540,11 @@ def _configure_wire_lap(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.add_argument(
+        "--against-baseline",
+        action="store_true",
+        help="then drive the same lap with the baseline and print the pace against it",
+    )
+    p.add_argument(
         "--keep-recording",
         type=Path,
         metavar="DIR",
@@ -589,13 +594,38 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
         if args.viz
         else None,
     )
+    base = None
+    if args.against_baseline and args.mode != "baseline":
+        base = run_wire_lap(
+            mode="baseline",
+            model=None,
+            target_speed=args.speed,
+            carrot_distance=CARROT_DISTANCE,
+            seed=args.seed,
+        )
+    ratios = (
+        {}
+        if base is None
+        else {
+            "lap_time_ratio": report.lap_time_at_pace / base.lap_time_at_pace,
+            "ground_speed_ratio": report.ground_speed_mean / base.ground_speed_mean,
+        }
+    )
     if args.json:
-        print(json.dumps(asdict(report)))
+        extra = {} if base is None else {"baseline": asdict(base), **ratios}
+        print(json.dumps(asdict(report) | extra))
     else:
         print(report.text())
         if args.keep_recording is not None:
             print(f"  recording kept in {args.keep_recording}")
-    return exit_codes.OK if report.completed else exit_codes.FAILURE
+        if base is not None:
+            print(f"the baseline on the same lap:\n{base.text()}")
+            print(
+                f"lap time / baseline's {ratios['lap_time_ratio']:.3f}, "
+                f"ground speed / baseline's {ratios['ground_speed_ratio']:.3f}"
+            )
+    completed = report.completed and (base is None or base.completed)
+    return exit_codes.OK if completed else exit_codes.FAILURE
 
 
 # --- wire-collect --------------------------------------------------------------------------

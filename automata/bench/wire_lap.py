@@ -9,6 +9,7 @@ printed before the lap starts, to watch the car drive in Foxglove.
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import shutil
@@ -54,6 +55,12 @@ class WireLapReport:
     max_cross_track_m: float
     runtime: dict[str, object]  # the process's --stats-json figures
     last_status: str
+    # The pace (the simulator's truth): the car's own progress over the lap's time (a
+    # failure's jump past its turn left out, as in the fast mode's LapResult.pace), the lap
+    # time at that pace, and the mean ground speed over the lap's time.
+    pace: float = float("nan")
+    lap_time_at_pace: float = float("nan")
+    ground_speed_mean: float = float("nan")
 
     def text(self) -> str:
         fails = ", ".join(f"{t} ({k})" for t, k in self.failures) or "none"
@@ -64,6 +71,8 @@ class WireLapReport:
             f"  lap {'completed' if self.completed else 'NOT completed'} in "
             f"{self.lap_seconds:.1f} s over {self.distance_m:.1f} m",
             f"  failed turns: {fails}",
+            f"  pace: lap time {self.lap_time_at_pace:.2f} s at the pace driven (failures' "
+            f"jumps left out), ground speed {self.ground_speed_mean:.2f} m/s",
             f"  cross-track error: mean {self.mean_cross_track_m:.3f} m, max "
             f"{self.max_cross_track_m:.3f} m",
             f"  control loop: {rt.get('steps')} steps, step p50/p99 "
@@ -116,16 +125,20 @@ def run_wire_lap(
                 proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
                 start_s = sim.time
                 start_distance = sim.distance
+                start_driven = sim.driven
+                speeds: list[tuple[float, float]] = []  # (s, m/s), at every world step
 
                 def lap_done() -> bool:
                     loc = sim.location
                     if loc is not None:
                         crossings.append(abs(loc.offset))
+                    speeds.append((sim.time, sim.state.speed))
                     return sim.distance - start_distance >= track.length
 
                 completed = bench.wire.wait_until(lap_done, LAP_TIMEOUT_S)
                 lap_seconds = sim.time - start_s
                 distance = sim.distance - start_distance
+                driven = sim.driven - start_driven
                 status = next(
                     (line for line in reversed(proc.lines) if " | " in line and "run " in line),
                     "",
@@ -134,6 +147,7 @@ def run_wire_lap(
             if keep_recording is not None:
                 shutil.copytree(bench.wire.recordings, keep_recording, dirs_exist_ok=True)
         runtime = json.loads(stats_file.read_text()) if stats_file.exists() else {}
+    pace = driven / lap_seconds if lap_seconds > 0.0 else float("nan")
     return WireLapReport(
         mode=mode,
         target_speed=target_speed,
@@ -145,7 +159,18 @@ def run_wire_lap(
         max_cross_track_m=max(crossings, default=float("nan")),
         runtime=runtime,
         last_status=status.split(": ", 1)[-1],
+        pace=pace,
+        lap_time_at_pace=track.length / pace if pace > 0.0 else float("nan"),
+        ground_speed_mean=time_mean(speeds),
     )
+
+
+def time_mean(samples: list[tuple[float, float]]) -> float:
+    """The time-weighted mean of (t, value) samples in time order (NaN: under two instants)."""
+    if len(samples) < 2 or samples[-1][0] <= samples[0][0]:
+        return float("nan")
+    area = sum((t1 - t0) * (v0 + v1) / 2 for (t0, v0), (t1, v1) in itertools.pairwise(samples))
+    return area / (samples[-1][0] - samples[0][0])
 
 
 def _announce(line: re.Match[str], out: TextIO) -> None:

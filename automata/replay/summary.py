@@ -11,10 +11,16 @@ passes: how far the replayed command is from the sent one (RMS and max of the di
 far what the car did was from what the planner wanted (u_B), and which way the replayed policy
 corrects u_B (its mean difference: a model asking for more curvature than u_B where the car
 understeered is correcting the right way).
+
+The pace (``pace``): the progress along the route the poses show over the recording's time, the
+laps' times, and the mean speeds the plan asked (u_B, the baseline's), the car was sent and the
+wheels reported, each as a share of the plan's: a model that drives slower than the plan asks
+shows it here.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -129,6 +135,38 @@ def _figures(rows: Sequence[StepRow]) -> dict[str, Any]:
     }
 
 
+def _mean(x: Iterable[float]) -> float | None:
+    a = [v for v in x if math.isfinite(v)]
+    return sum(a) / len(a) if a else None
+
+
+def _share(a: float | None, b: float | None) -> float | None:
+    return a / b if a is not None and b is not None and b > 0.0 else None
+
+
+def pace(rows: Sequence[StepRow]) -> dict[str, Any]:
+    """How fast the recording drove: from the poses (progress along the route over time, and
+    the time of every whole lap) beside the plan's, the sent and the wheels' mean speeds."""
+    located = [r for r in rows if math.isfinite(r.distance_m)]
+    duration = located[-1].t_s - located[0].t_s if len(located) > 1 else 0.0
+    progress = located[-1].distance_m - located[0].distance_m if len(located) > 1 else 0.0
+    starts = [b.t_s for a, b in itertools.pairwise(located) if b.lap > a.lap]
+    plan = _mean(r.baseline_speed for r in rows)
+    sent = _mean(r.sent_speed for r in rows)
+    along = progress / duration if duration > 0.0 else None
+    return {
+        "seconds": duration,
+        "progress_m": progress,
+        "pose_speed": along,
+        "lap_times_s": [b - a for a, b in itertools.pairwise(starts)],
+        "plan_speed": plan,
+        "sent_speed": sent,
+        "wheel_speed": _mean(r.measured_speed for r in rows),
+        "sent_share_of_plan": _share(sent, plan),
+        "pose_share_of_plan": _share(along, plan),
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class TurnPass:
     """One lap's pass through one turn."""
@@ -186,6 +224,7 @@ def summarise(
         "controller_mode": result.mode,
         "latency": dict(latency),
         "overall": _figures(rows) | {"same_as_sent": same},
+        "pace": pace(rows),
         "turns": [
             {"label": label, "passes": sum(p.label == label for p in passes)} | _figures(turn_rows)
             for label, turn_rows in by_label.items()
@@ -222,6 +261,7 @@ def format_text(summary: Mapping[str, Any]) -> str:
         "1/m",
         f"car did - u_B: speed RMS {_f(ms['speed']['rms'])} m/s; curvature RMS "
         f"{_f(ms['curvature']['rms'])} 1/m",
+        _pace_line(summary["pace"]),
         "",
         "| turn | passes | steps | model | replayed-sent v RMS | c RMS | c max | car-u_B c RMS "
         "| policy-u_B c mean |",
@@ -236,6 +276,20 @@ def format_text(summary: Mapping[str, Any]) -> str:
             f"{_f(p['curvature']['mean'])} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _pace_line(p: Mapping[str, Any]) -> str:
+    laps = p["lap_times_s"]
+    lap_text = (
+        f"{len(laps)} whole laps, mean {sum(laps) / len(laps):.2f} s" if laps else "no whole lap"
+    )
+    return (
+        f"pace: {_f(p['pose_speed'], digits=2)} m/s along the route by the poses over "
+        f"{_f(p['seconds'], digits=1)} s ({lap_text}); the plan asked "
+        f"{_f(p['plan_speed'], digits=2)} m/s (u_B), the car was sent "
+        f"{_f(p['sent_speed'], digits=2)} ({_f(p['sent_share_of_plan'], digits=3)} of the "
+        f"plan's), the wheels said {_f(p['wheel_speed'], digits=2)}"
+    )
 
 
 CSV_FIELDS: Final = tuple(StepRow.__dataclass_fields__)

@@ -74,3 +74,13 @@ def test_a_lap_reports_its_pace_without_the_restarts_jumps() -> None:
     )
     assert not slow.failures
     assert slow.lap_time == pytest.approx(slow.sim_seconds, rel=0.02)
+
+
+def test_the_wire_laps_ground_speed_is_a_mean_over_time_not_over_samples() -> None:
+    from automata.bench.wire_lap import time_mean
+
+    # 1 m/s for 9 s, then a burst of samples at 3 m/s within the last second.
+    samples = [(0.0, 1.0), (9.0, 1.0), (9.5, 3.0), (9.6, 3.0), (9.7, 3.0), (10.0, 3.0)]
+    area = 9.0 * 1.0 + 0.5 * 2.0 + 0.5 * 3.0
+    assert time_mean(samples) == pytest.approx(area / 10.0)
+    assert math.isnan(time_mean([(1.0, 2.0)]))

@@ -118,6 +118,14 @@ def test_the_cli_writes_steps_summary_and_plot(
     assert rows[0].keys() >= {"t_s", "turn", "replayed_speed", "sent_speed", "measured_speed"}
     assert any(r["turn"] == "T1" for r in rows)
     assert "replayed exactly as sent" in (out / "summary.txt").read_text()
+    # The pace, from the poses: six seconds from rest, not yet a lap.
+    pace = summary["pace"]
+    assert pace["lap_times_s"] == []
+    assert 4.0 < pace["seconds"] < 6.5
+    assert 0.5 < pace["pose_speed"] == pytest.approx(pace["progress_m"] / pace["seconds"])
+    assert pace["pose_speed"] < pace["plan_speed"] <= 2.0  # it started from rest
+    assert 0.8 < pace["sent_share_of_plan"] < 1.05
+    assert "pace: " in (out / "summary.txt").read_text()
 
 
 def test_the_cli_replays_with_the_recorded_config_and_model_by_default(
