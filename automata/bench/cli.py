@@ -100,6 +100,7 @@ def _configure_experiment(p: argparse.ArgumentParser) -> None:
         "collection, training and laps)",
     )
     _add_collect_where(p)
+    _add_train_seeds(p)
 
 
 _FIELD = "field"  # --collect-track: the wall-free field (ExperimentConfig.collect_track None)
@@ -138,6 +139,21 @@ def _add_collect_where(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_train_seeds(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--train-seeds",
+        type=int,
+        default=None,
+        metavar="N",
+        help="train the learned model with N seeds and keep the best on a held-out drive "
+        "(default 5; quick 2; 1: the seed alone)",
+    )
+
+
+def _with_train_seeds(cfg: ExperimentConfig, args: argparse.Namespace) -> ExperimentConfig:
+    return cfg if args.train_seeds is None else replace(cfg, train_seeds=args.train_seeds)
+
+
 def _collect_where(cfg: ExperimentConfig, args: argparse.Namespace) -> ExperimentConfig:
     """``cfg`` with the collection the options name, else its own."""
     if args.collect_track == _FIELD:
@@ -159,7 +175,7 @@ def _run_experiment(args: argparse.Namespace) -> int:
 
     cfg = ExperimentConfig.quick(args.seed) if args.quick else ExperimentConfig(seed=args.seed)
     try:
-        cfg = _collect_where(cfg, args)
+        cfg = _with_train_seeds(_collect_where(cfg, args), args)
         if args.no_hall:
             cfg = replace(cfg, hall=False)
         if args.laps is not None:
@@ -211,6 +227,7 @@ def _configure_models(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-progress", action="store_true")
     _add_collect_where(p)
+    _add_train_seeds(p)
 
 
 def _run_models(args: argparse.Namespace) -> int:
@@ -219,26 +236,24 @@ def _run_models(args: argparse.Namespace) -> int:
         ExperimentConfig,
         collect,
         collect_hall,
+        train_backyard,
         train_models,
     )
 
     try:
-        cfg = _collect_where(ExperimentConfig(seed=args.seed), args)
+        cfg = _with_train_seeds(_collect_where(ExperimentConfig(seed=args.seed), args), args)
     except ValueError as e:
         return _fail("models", str(e), exit_codes.USAGE)
     progress = not args.no_progress
     with tempfile.TemporaryDirectory(prefix="automata-collect-") as tmp:
         data = args.keep_data or Path(tmp)
         rec = collect(cfg, data, progress=progress)
-        report = train_models(
-            [f for r in rec for f in r.files],
-            args.out,
-            seed=cfg.seed,
-            epochs=cfg.epochs,
-            patience=cfg.patience,
-            progress=progress,
-            ensemble=cfg.ensemble,
+        # The candidates of the training seeds go beside the recordings, not into --out.
+        files = [f for r in rec for f in r.files]
+        trained = train_backyard(
+            cfg, files, args.out, candidates_dir=data / "seeds", progress=progress, log=print
         )
+        report = trained.report
         # The hall's own model, as the experiment trains it (its drive: route collection).
         hall_rec = collect_hall(cfg, data / HALL, progress=progress)
         hall = train_models(

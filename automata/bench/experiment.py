@@ -47,6 +47,7 @@ import yaml
 from tqdm import tqdm
 
 from automata.bench import fast
+from automata.bench import seeds as seeds_mod
 from automata.bench.fast import CollectDrive, CollectionResult, LapResult, LapSpec, TrackName
 from automata.bench.report import (
     TrackSummary,
@@ -145,6 +146,13 @@ class ExperimentConfig:
     # plain learned model itself; the others train their heads on its frozen trunk
     # (automata.learn.ensemble), so K = 5 costs the training about 2x and a step about 1.5x.
     ensemble: int = 5
+    # Training seeds of the learned model (``seed``, ``seed`` + 1, ...): with more than one,
+    # each is trained, the one with the fewest failed turns at equal pace on a held-out drive
+    # is kept (automata.bench.seeds), and every learned row of the backyard model shows the
+    # spread over the seeds. The training's luck alone moves a model's failures by up to 2x.
+    train_seeds: int = 5
+    held_out_speeds: tuple[float, ...] = seeds_mod.HELD_OUT_SPEEDS
+    held_out_laps: int = seeds_mod.HELD_OUT_LAPS
 
     def __post_init__(self) -> None:
         if self.laps < 1 or self.collect_sessions < 1 or self.workers < 1 or self.epochs < 1:
@@ -163,6 +171,8 @@ class ExperimentConfig:
             raise ValueError("hall_collect_sessions: must be >= 1, hall_collect_minutes: > 0")
         if self.ensemble < 0:
             raise ValueError(f"ensemble: must be >= 0 members, got {self.ensemble}")
+        if self.train_seeds < 1 or self.held_out_laps < 1 or not self.held_out_speeds:
+            raise ValueError("train_seeds, held_out_laps: must be >= 1; held_out_speeds: some")
         if "baseline" in self.hall_own_modes:
             raise ValueError("hall_own_modes: the baseline uses no model (put it in hall_modes)")
 
@@ -182,6 +192,9 @@ class ExperimentConfig:
             hall_collect_minutes=1.0,
             hall_collect_sessions=1,
             ensemble=2,
+            train_seeds=2,
+            held_out_speeds=(2.5,),
+            held_out_laps=1,
             workers=workers,
         )
 
@@ -223,6 +236,16 @@ class TrainingReport:
     epochs_run: dict[str, int]
 
 
+@dataclass(frozen=True, slots=True)
+class SeedChoice:
+    """The training seeds tried, their held-out scores, the one kept, and each learned row's
+    spread over them (per track, per controller label)."""
+
+    scores: tuple[seeds_mod.HeldOutScore, ...]
+    chosen: int
+    spreads: dict[str, dict[str, seeds_mod.Spread]]
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class ExperimentResult:
     config: ExperimentConfig
@@ -235,6 +258,7 @@ class ExperimentResult:
     files: tuple[Path, ...] = field(default=())
     hall_model: Path | None = None  # the model trained on the hall's own collection
     hall_training: TrainingReport | None = None  # None: not trained in this run
+    seeds: SeedChoice | None = None  # None: one training seed (or given models)
 
     @property
     def laps_per_second(self) -> float:
@@ -586,6 +610,8 @@ def run_experiment(
     phases: dict[str, float] = {}
     t_all = time.perf_counter()
     training = None
+    candidates: dict[int, Path] = {}  # the learned model per training seed, when several
+    scores: list[seeds_mod.HeldOutScore] = []
     if models is None:
         t0 = time.perf_counter()
         rec = collect(cfg, out / "collection", progress=progress)
@@ -596,15 +622,9 @@ def run_experiment(
             f"({sum(r.commands for r in rec)} commands) in {phases['collect']:.1f} s"
         )
         t0 = time.perf_counter()
-        training = train_models(
-            files,
-            out / "models",
-            seed=cfg.seed,
-            epochs=cfg.epochs,
-            patience=cfg.patience,
-            progress=progress,
-            ensemble=cfg.ensemble,
-        )
+        trained = train_backyard(cfg, files, out / "models", progress=progress, log=say)
+        training = trained.report
+        candidates, scores, train_seed = trained.candidates, trained.scores, trained.seed
         phases["train"] = time.perf_counter() - t0
         models = training.models
         say(f"trained on {training.samples} samples in {phases['train']:.1f} s")
@@ -631,6 +651,17 @@ def run_experiment(
         laps += drive(specs, cfg.workers, desc=f"{track} laps", progress=progress)
         phases[f"drive_{track}"] = time.perf_counter() - t0
         say(f"{track}: {len(specs)} laps in {phases[f'drive_{track}']:.1f} s")
+    seed_choice = None
+    if candidates:
+        t0 = time.perf_counter()
+        others = {s: m for s, m in candidates.items() if s != train_seed}
+        seed_laps = drive(
+            _seed_specs(cfg, others), cfg.workers, desc="other seeds' laps", progress=progress
+        )
+        phases["drive_seeds"] = time.perf_counter() - t0
+        seed_choice = SeedChoice(
+            tuple(scores), train_seed, _spreads(cfg, laps, seed_laps, train_seed, others)
+        )
 
     t0 = time.perf_counter()
     summaries = {
@@ -651,6 +682,7 @@ def run_experiment(
         phases,
         hall_model=None if hall_models is None else hall_models.learned,
         hall_training=hall_training,
+        seeds=seed_choice,
     )
     written = write_outputs(result)
     phases["report"] = time.perf_counter() - t0
@@ -658,6 +690,156 @@ def run_experiment(
     result = dataclasses.replace(result, files=tuple(written))
     (out / "results.json").write_text(json.dumps(to_json_all(result), indent=1) + "\n")
     return result
+
+
+@dataclass(frozen=True, slots=True)
+class BackyardTraining:
+    """The backyard's models, and with several training seeds the candidates behind them."""
+
+    report: TrainingReport
+    seed: int  # the training seed of the models kept
+    candidates: dict[int, Path]  # the learned model per training seed ({}: one seed)
+    scores: list[seeds_mod.HeldOutScore]  # their held-out drive, in seed order
+
+
+def train_backyard(
+    cfg: ExperimentConfig,
+    files: Sequence[Path],
+    out_dir: Path,
+    *,
+    candidates_dir: Path | None = None,
+    progress: bool = False,
+    log: Callable[[str], None] | None = None,
+) -> BackyardTraining:
+    """Step 2 for the backyard's data: with ``cfg.train_seeds`` > 1 the learned model per
+    seed (under ``candidates_dir``, default ``out_dir/seeds``), the held-out drive and its
+    choice; then every model (learned, ablation, ensemble) at the kept seed in ``out_dir``."""
+    candidates: dict[int, Path] = {}
+    scores: list[seeds_mod.HeldOutScore] = []
+    seed = cfg.seed
+    if cfg.train_seeds > 1:
+        where = out_dir / "seeds" if candidates_dir is None else candidates_dir
+        candidates = _train_candidates(cfg, files, where, progress)
+        scores, seed = _choose_seed(cfg, candidates, progress)
+        if log is not None:
+            log(
+                "held-out drive, failed turns at equal pace / the baseline's per training "
+                "seed: "
+                + ", ".join(f"{c.seed}: {c.ratio:.3f}" for c in scores)
+                + f"; seed {seed} kept"
+            )
+    report = train_models(
+        files,
+        out_dir,
+        seed=seed,
+        epochs=cfg.epochs,
+        patience=cfg.patience,
+        progress=progress,
+        ensemble=cfg.ensemble,
+    )
+    return BackyardTraining(report, seed, candidates, scores)
+
+
+def _train_candidates(
+    cfg: ExperimentConfig, files: Sequence[Path], out_dir: Path, progress: bool
+) -> dict[int, Path]:
+    """The learned model once per training seed, under ``out_dir/seed<k>/``."""
+    candidates = {}
+    for k in range(cfg.train_seeds):
+        s = cfg.seed + k
+        report = train_models(
+            files,
+            out_dir / f"seed{s}",
+            seed=s,
+            epochs=cfg.epochs,
+            patience=cfg.patience,
+            progress=progress,
+            kinds=("learned",),
+        )
+        candidates[s] = report.models.learned
+    return candidates
+
+
+def _choose_seed(
+    cfg: ExperimentConfig, candidates: dict[int, Path], progress: bool
+) -> tuple[list[seeds_mod.HeldOutScore], int]:
+    """Every candidate on the held-out drive (the backyard, past the experiment's laps)."""
+    specs = seeds_mod.held_out_specs(
+        "backyard",
+        cfg.seed,
+        cfg.laps,
+        candidates,
+        corridor_width=cfg.corridor_width,
+        carrot_distance=cfg.carrot_distance,
+        speeds=cfg.held_out_speeds,
+        laps=cfg.held_out_laps,
+    )
+    laps = drive(specs, cfg.workers, desc="held-out laps", progress=progress)
+    scores = seeds_mod.held_out_scores(laps, list(candidates), cfg.held_out_speeds)
+    return scores, seeds_mod.choose(scores).seed
+
+
+# The tracks where the backyard's learned model drives, and its speeds there.
+def _learned_tracks(cfg: ExperimentConfig) -> dict[str, tuple[float, ...]]:
+    tracks = {"backyard": cfg.backyard_speeds, "indoor": cfg.indoor_speeds}
+    if cfg.hall:
+        tracks[HALL] = cfg.hall_speeds
+    modes = {"backyard": cfg.backyard_modes, "indoor": cfg.indoor_modes, HALL: cfg.hall_modes}
+    return {t: v for t, v in tracks.items() if "learned" in modes[t]}
+
+
+def _seed_specs(cfg: ExperimentConfig, others: dict[int, Path]) -> list[LapSpec]:
+    """The experiment's learned laps, once per other candidate (labelled by its seed)."""
+    specs = []
+    for track, speeds in _learned_tracks(cfg).items():
+        for v in speeds:
+            for trial in range(cfg.laps):
+                for s, model in others.items():
+                    specs.append(
+                        LapSpec(
+                            track=track,  # type: ignore[arg-type]
+                            mode="learned",
+                            speed=v,
+                            trial=trial,
+                            seed=lap_seed(cfg.seed, track, v, trial),
+                            terrain_seed=cfg.seed,
+                            model=model,
+                            corridor_width=cfg.corridor_width,
+                            carrot_distance=cfg.carrot_distance,
+                            label=seeds_mod.candidate_label(s),
+                        )
+                    )
+    return specs
+
+
+def _spreads(
+    cfg: ExperimentConfig,
+    laps: Sequence[LapResult],
+    seed_laps: Sequence[LapResult],
+    chosen: int,
+    others: dict[int, Path],
+) -> dict[str, dict[str, seeds_mod.Spread]]:
+    """Per track, the learned row's spread over every seed (the kept one's laps are the
+    experiment's own)."""
+    out: dict[str, dict[str, seeds_mod.Spread]] = {}
+    for track, speeds in _learned_tracks(cfg).items():
+        mine = [r for r in laps if r.track == track]
+        per_seed = {chosen: _summary(mine, track, speeds, ("baseline", "learned"), cfg)}
+        for s in others:
+            label = seeds_mod.candidate_label(s)
+            relabelled = [
+                dataclasses.replace(r, mode="learned")
+                for r in seed_laps
+                if r.track == track and r.mode == label
+            ]
+            base = [r for r in mine if r.mode == "baseline"]
+            per_seed[s] = _summary(
+                [*base, *relabelled], track, speeds, ("baseline", "learned"), cfg
+            )
+        row = seeds_mod.spread(per_seed, "learned")
+        if row is not None:
+            out[track] = {"learned": row}
+    return out
 
 
 def _train_hall(
@@ -712,9 +894,15 @@ def write_outputs(result: ExperimentResult) -> list[Path]:
 
     out = result.out
     written = []
-    text = "\n\n".join(format_text(s) for s in result.summaries.values())
+    spreads = {} if result.seeds is None else result.seeds.spreads
+
+    def with_spread(name: str, table: str) -> str:
+        rows = spreads.get(name, {})
+        return "\n".join([table, *(seeds_mod.spread_line(m, s) for m, s in rows.items())])
+
+    text = "\n\n".join(with_spread(n, format_text(s)) for n, s in result.summaries.items())
     (out / "report.txt").write_text(text + "\n")
-    md = "\n\n".join(format_markdown(s) for s in result.summaries.values())
+    md = "\n\n".join(with_spread(n, format_markdown(s)) for n, s in result.summaries.items())
     (out / "report.md").write_text(md + "\n")
     (out / "results.yaml").write_text(
         yaml.safe_dump(paper_layout(result.summaries.values()), sort_keys=False)
@@ -757,9 +945,20 @@ def to_json_all(result: ExperimentResult) -> dict[str, Any]:
     drive_backyard = result.phases.get("drive_backyard", math.nan)
     training = result.training
     hall_training = result.hall_training
+    seeds = result.seeds
     out: dict[str, Any] = _clean(
         {
             "tracks": {name: to_json(s) for name, s in result.summaries.items()},
+            "seeds": None
+            if seeds is None
+            else {
+                "chosen": seeds.chosen,
+                "held_out": [dataclasses.asdict(c) | {"ratio": c.ratio} for c in seeds.scores],
+                "spreads": {
+                    track: {m: dataclasses.asdict(v) for m, v in rows.items()}
+                    for track, rows in seeds.spreads.items()
+                },
+            },
             "laps": len(result.laps),
             "laps_per_second": result.laps_per_second,
             "backyard_laps": len(backyard),

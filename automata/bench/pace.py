@@ -4,9 +4,10 @@ A controller can fail fewer turns than the baseline by driving slower than asked
 failed turns fall as its lap time grows (lower target speeds), so its laps over the target
 speeds trace a line of failures against lap time; a controller is judged against that line at
 its own lap times: ``baseline_at(times, failures, t)`` is the baseline's failures interpolated
-to the lap time ``t``. Past the baseline's fastest lap the line is held at its end, which
-counts the baseline's failures at that pace low (so a faster controller is not flattered);
-past its slowest, likewise held, and the point is reported as outside the line.
+to the lap time ``t``. Past either end the line is held at its end. Past the baseline's
+fastest lap that counts the baseline's failures at that pace low, so a faster controller is not
+flattered (``faster``); past its slowest it counts them high, which would flatter a slower one,
+so those speeds are reported (``slower``).
 
 Pure: no I/O.
 """
@@ -26,7 +27,8 @@ class EqualPace:
 
     failures: float  # the controller's, summed over its target speeds
     baseline: float  # the baseline's at the same lap times, summed
-    outside: int  # target speeds whose lap time lies beyond the baseline's range
+    faster: int  # target speeds whose lap time is shorter than the baseline's shortest
+    slower: int  # target speeds whose lap time is longer than the baseline's longest
 
     @property
     def ratio(self) -> float | None:
@@ -57,12 +59,13 @@ def equal_pace(
     lo, hi = (min(finite), max(finite)) if finite else (math.nan, math.nan)
     mine = 0.0
     theirs = 0.0
-    outside = 0
+    faster = slower = 0
     for t, f in zip(times, failures, strict=True):
         b = baseline_at(base_times, base_failures, t)
         if not math.isfinite(b) or not math.isfinite(f):
             continue
         mine += f
         theirs += b
-        outside += not lo <= t <= hi
-    return EqualPace(mine, theirs, outside)
+        faster += t < lo
+        slower += t > hi
+    return EqualPace(mine, theirs, faster, slower)

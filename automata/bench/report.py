@@ -350,7 +350,8 @@ def _pace_json(s: TrackSummary, mode: str) -> dict[str, Any]:
             "failed_turns": eq.failures,
             "baseline_failed_turns": eq.baseline,
             "ratio": eq.ratio,
-            "speeds_outside_baseline": eq.outside,
+            "speeds_faster_than_baseline": eq.faster,
+            "speeds_slower_than_baseline": eq.slower,
         },
     }
 
@@ -400,8 +401,10 @@ def _pace_verdict(s: TrackSummary, mode: str) -> str:
         f"lap time / baseline's: worst speed {worst}; failed turns at equal pace "
         f"{eq.failures:g} against the baseline's {eq.baseline:.1f} ({_ratio(eq.ratio)})"
     )
-    if eq.outside:
-        text += f", {eq.outside} speed(s) beyond the baseline's lap times"
+    if eq.faster:
+        text += f"; {eq.faster} speed(s) faster than the baseline's fastest lap (its end held)"
+    if eq.slower:
+        text += f"; {eq.slower} speed(s) slower than its slowest (its end held: flatters)"
     return text
 
 

@@ -43,6 +43,7 @@ def _no_nan(text: str) -> object:
 def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
     cfg = quick.config
     assert set(quick.phases) >= {"collect", "train", "drive_backyard", "drive_indoor", "total"}
+    assert "drive_seeds" in quick.phases
     assert set(quick.phases) >= {"hall_collect", "hall_train", "drive_hall"}
     assert quick.training is not None
     assert quick.training.samples > 1000
@@ -87,6 +88,36 @@ def test_quick_experiment_runs_every_step(quick: ExperimentResult) -> None:
         IkdPolicy.from_config(ControllerConfig(mode=kind, model=path), car, imu)  # type: ignore[arg-type]
     fallback = ControllerConfig(mode="learned", model=quick.models.ensemble)
     assert IkdPolicy.from_config(fallback, car, imu).counters().blending
+
+
+def test_the_learned_model_is_chosen_among_training_seeds_by_a_held_out_drive(
+    quick: ExperimentResult,
+) -> None:
+    cfg = quick.config
+    choice = quick.seeds
+    assert choice is not None
+    tried = [c.seed for c in choice.scores]
+    assert tried == [cfg.seed, cfg.seed + 1]
+    best = min(choice.scores, key=lambda c: (c.ratio, c.lap_time, c.seed))
+    assert choice.chosen == best.seed
+    assert all(c.baseline_at_pace > 0.0 for c in choice.scores)  # 2.1-2.5 m/s fail turns
+    # The models kept are trained at that seed, and their cards say so.
+    card = json.loads(quick.models.learned.with_suffix(".card.json").read_text())
+    assert card["training"]["config"]["seed"] == choice.chosen
+    # Every learned row of the backyard's model has its spread over the seeds.
+    assert set(choice.spreads) == {"backyard", "indoor", HALL}
+    for track, rows in choice.spreads.items():
+        row = rows["learned"]
+        assert row.seeds == (choice.chosen, *(s for s in tried if s != choice.chosen))
+        lo, mid, hi = row.failed_turns
+        assert lo <= mid <= hi, track
+        kept = quick.summaries[track].controllers["learned"].failed_turns
+        assert lo <= kept <= hi
+    assert "over 2 training seeds (min/median/max)" in (quick.out / "report.md").read_text()
+    data = _no_nan((quick.out / "results.json").read_text())
+    assert isinstance(data, dict)
+    assert data["seeds"]["chosen"] == choice.chosen
+    assert len(data["seeds"]["held_out"]) == 2
 
 
 def test_quick_experiment_writes_tables_json_and_plots(quick: ExperimentResult) -> None:

@@ -29,14 +29,14 @@ def test_a_controller_that_fails_less_by_driving_slower_has_not_won() -> None:
     assert slow.failures == 8.0
     assert slow.baseline == pytest.approx(8.0)
     assert slow.ratio == pytest.approx(1.0)
-    assert slow.outside == 0
+    assert (slow.faster, slow.slower) == (0, 0)
     # At the baseline's own lap times with fewer failures it is a win.
     paced = equal_pace([16.0, 18.0], [2.0, 1.0], base_t, base_f)
     assert paced.ratio == pytest.approx(3.0 / 16.0)
     # Slower than the baseline's slowest lap: counted, and reported as outside its line.
-    beyond = equal_pace([22.0], [0.0], base_t, base_f)
-    assert beyond.outside == 1
-    assert beyond.ratio == 0.0
+    beyond = equal_pace([22.0, 15.0], [0.0, 1.0], base_t, base_f)
+    assert (beyond.faster, beyond.slower) == (1, 1)
+    assert beyond.ratio == pytest.approx(1.0 / 12.0)
     assert equal_pace([18.0], [0.0], base_t, [0.0, 0.0, 0.0]).ratio is None
 
 
