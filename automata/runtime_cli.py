@@ -34,6 +34,13 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
         metavar="FILE",
         help="on exit, write the control loop's step and jitter figures to FILE as JSON",
     )
+    parser.add_argument(
+        "--status-file",
+        type=Path,
+        metavar="FILE",
+        help="append the status to FILE as a JSON line at every status interval and once "
+        "ready (what the journal's status line says, as data for benches and tools)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         cfg = config_mod.load(
             config_mod.locate(args.config), config_mod.overrides_from(args.overrides)
         )
-        runtime = Runtime(cfg, mode, seed=getattr(args, "seed", None))
+        runtime = Runtime(cfg, mode, seed=getattr(args, "seed", None), status_file=args.status_file)
     except (config_mod.ConfigError, RouteError, IkdError, RecordError) as e:
         print(f"automata {args.command}: {e}", file=sys.stderr)
         return exit_codes.USAGE

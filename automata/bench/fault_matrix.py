@@ -29,14 +29,13 @@ row.
 from __future__ import annotations
 
 import contextlib
-import re
 import shutil
 import signal
 from collections.abc import Awaitable, Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -51,8 +50,8 @@ from automata.bench.sim_world import SimWorld
 from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import backyard
 from automata.bench.track import TRACKS_DIR, Track, load_track
-from automata.bench.wire import READY_LINE, STOP_TIMEOUT_S, RuntimeProcess, Wire, WireThread
-from automata.bench.wire_car import Car, CarError, WaitTimeout, stopped
+from automata.bench.wire import STOP_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.wire_car import Car, CarError, ProcessExited, WaitTimeout, stopped
 from automata.config import Config, VescConfig
 from automata.planning.route import Route, load_route
 from automata.protocols.vesc import MAX_FIRMWARE_TIMEOUT_S
@@ -115,10 +114,6 @@ PRE_FAULT_S = 1.0  # of the wire's log kept before the fault (the speed it had)
 # nearest turn) is for laps; here the car stands on purpose, while the process starts and
 # while a fault holds. Walls touched are still failures.
 STUCK_OFF_S = 3600.0
-
-_STATUS_RE = re.compile(r"\brun (starting|armed|stopping|disarmed|estop)( \([^)]*\))? \| ")
-_REFUSAL_RE = re.compile(r"^automata run: ")
-_POLICY_RE = re.compile(r"\b(baseline|ablation|learned) model \d+ fallback \d+")
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,7 +257,7 @@ class _Run:
         return self.car.wire
 
     def start_process(self) -> RuntimeProcess:
-        proc = RuntimeProcess("run", self.overrides)
+        proc = RuntimeProcess("run", self.overrides, status=True)
         self.stack.callback(proc.close)
         proc.start()
         self.processes.append(proc)
@@ -270,7 +265,8 @@ class _Run:
         return proc
 
     def wait_ready(self) -> int:
-        self.car.proc.wait_for_line(READY_LINE, READY_TIMEOUT_S)
+        if self.car.proc.wait_for_status(_ready, READY_TIMEOUT_S) is None:
+            raise ProcessExited(f"automata exited before it was ready:\n{self.car.proc.output}")
         return self.car.now_ns()
 
     def wait_clock(self, t_ns: int, what: str) -> None:
@@ -639,18 +635,20 @@ def _standstill(run: _Run) -> int | None:
     return run.car.now_ns()
 
 
+def _ready(snap: dict[str, Any]) -> bool:
+    return bool(snap["ready"])
+
+
 def _status(run: _Run, proc: RuntimeProcess, after: int) -> tuple[str, str]:
-    """(state and reasons, the whole line) of the first status line after ``after`` that
-    reports a stop (not 'armed'), else of the first status line at all."""
+    """(state and reasons, the whole line) of the first periodic status after the ``after``-th
+    snapshot that reports a stop (not 'armed'), else of the first one at all."""
     first: tuple[str, str] | None = None
-    lines = list(proc.lines)
-    skipped = max(0, proc.mark() - len(lines))
-    for line in lines[max(0, after - skipped) :]:
-        m = _STATUS_RE.search(line)
-        if m is None:
+    for snap in proc.statuses(after):
+        if snap["kind"] != "interval":
             continue
-        found = (m.group(1) + (m.group(2) or ""), line.split(": ", 1)[-1])
-        if m.group(1) != "armed":
+        why = f" ({','.join(snap['reasons'])})" if snap["reasons"] else ""
+        found = (snap["state"] + why, snap["line"])
+        if snap["state"] != "armed":
             return found
         first = first or found
     return first or ("", "")
@@ -700,7 +698,7 @@ def _follow_kill(run: _Run) -> None:
     code = old.wait(STOP_TIMEOUT_S)
     run.car.act(run.joystick.reopened)  # the new process opens the gamepad: its INIT events
     proc = run.start_process()
-    after = proc.mark()
+    after = proc.status_mark()
     run.t_back_ns = run.wait_ready()
     run.wait_clock(run.t_back_ns + round(OPERATOR_HOLD_S * 1e9), "the operator's hold")
     state, line = _status(run, proc, after)
@@ -726,12 +724,12 @@ def _follow_silent(run: _Run) -> None:
 def _follow_drive_on(run: _Run) -> None:
     run.wait_clock(run.t_fault_ns + round(FAULT_HOLD_S * 1e9), "the watch on the NaN model")
     run.status, run.status_line = _status(run, run.car.proc, run.mark)
-    # What the policy did with the model's output: "learned model N fallback M" (last line).
-    policy = next(
-        (m.group(0) for line in reversed(run.car.proc.lines) if (m := _POLICY_RE.search(line))),
-        None,
-    )
-    if policy is not None:
+    # What the policy did with the model's output: "learned model N fallback M" (the last).
+    steps = [s["step"] for s in run.car.proc.statuses() if "policy" in s["step"]]
+    if steps:
+        policy = (
+            f"{steps[-1]['policy']} model {steps[-1]['model']} fallback {steps[-1]['fallback']}"
+        )
         run.status = f"{run.status or 'armed'}; {policy}"
 
 
@@ -742,14 +740,11 @@ def _follow_refuse(run: _Run) -> None:
     run.status, run.status_line = _status(run, old, run.mark)
     run.car.act(run.joystick.reopened)  # for the new process, should it open the gamepad
     proc = run.start_process()
-    after = proc.mark()
-    found = proc.wait_for_line(
-        f"{_REFUSAL_RE.pattern}|{re.escape(READY_LINE)}", REFUSE_TIMEOUT_S, after=after
-    )
-    if _REFUSAL_RE.search(found.string):
-        run.refused = found.string
+    if proc.wait_for_status(_ready, REFUSE_TIMEOUT_S) is None:  # it exited: refused
         run.refused_exit = proc.wait(STOP_TIMEOUT_S)
-        run.status = f"{run.status}; restart refused (exit {run.refused_exit}): {found.string}"
+        # Its last words, for the row: the refusal the operator reads in the journal.
+        run.refused = proc.lines[-1] if proc.lines else ""
+        run.status = f"{run.status}; restart refused (exit {run.refused_exit}): {run.refused}"
         _standstill(run)
         return
     # It came up with a garbage model: see whether it drives after a fresh press.
@@ -798,7 +793,7 @@ def run_fault(
             run.start_process()
             run.first_press(run.wait_ready())
             _reach(run, position, track.length)
-            run.mark = run.car.proc.mark()
+            run.mark = run.car.proc.status_mark()
             run.t_fault_ns = fault.inject(run)
             _follow(run)
             t0 = run.t_fault_ns

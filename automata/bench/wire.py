@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import os
 import re
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections import deque
@@ -47,6 +49,7 @@ from automata.bench.devices.fake_vesc import FakeVesc, MotorCommand, MotorState,
 from automata.bench.devices.fake_vn100 import FakeVn100
 from automata.bench.devices.pose_publisher import PosePublisher
 from automata.config import CarConfig
+from automata.runtime.status import READY_LINE
 from firmware_protocol import vesc as vesc_codec
 
 __all__ = [
@@ -68,6 +71,9 @@ Vec3 = tuple[float, float, float]
 
 COMMANDS_KEPT: Final = 30_000  # motor commands kept in ``Wire.commands``: 10 min at 50 Hz
 LOG_LINES_KEPT: Final = 20_000  # of the child's output, in ``RuntimeProcess.lines``
+# How often ``RuntimeProcess.wait_for_status`` reads the status file: the child writes it at
+# its status interval (1 s on the bench) and once ready, so 10 ms adds nothing that matters.
+STATUS_POLL_S: Final = 0.01
 # SIGTERM ramps the car down (at most SHUTDOWN_RAMP_TIMEOUT_S = 1.5 s), brakes and flushes
 # the recording; a process that has not exited well after that is hung.
 STOP_TIMEOUT_S: Final = 10.0
@@ -76,7 +82,6 @@ LOCALHOST: Final = "127.0.0.1"
 START_TIMEOUT_S: Final = 30.0
 
 # The runtime's log line once every required device streams (Runtime._check_ready).
-READY_LINE: Final = "ready: all required devices streaming"
 
 
 class World(Protocol):
@@ -444,7 +449,9 @@ class RuntimeProcess:
     takes the same arguments). ``nice``: the niceness to run it at (``nice -n``; negative needs
     the privilege, as systemd's ``Nice=`` has), as the car's unit runs it; ``fifo``: a
     real-time priority to run it at instead (``chrt -f``, as the unit's
-    ``CPUSchedulingPolicy=fifo`` drop-in would; needs the privilege too).
+    ``CPUSchedulingPolicy=fifo`` drop-in would; needs the privilege too). ``status``: the
+    child writes its status as data (``--status-file``, a file of this object's own), which
+    ``statuses`` reads: a bench reads the process's state there, never its log's text.
     """
 
     def __init__(
@@ -459,6 +466,7 @@ class RuntimeProcess:
         program: Sequence[str] = ("-m", "automata.cli"),
         nice: int = 0,
         fifo: int | None = None,
+        status: bool = False,
     ) -> None:
         self.argv = [sys.executable, *program, command, "--config", str(config)]
         if nice:
@@ -468,6 +476,12 @@ class RuntimeProcess:
         for key, value in overrides.items():
             self.argv += ["--set", f"{key}={value}"]
         self.argv += list(args)
+        self._status_dir: tempfile.TemporaryDirectory[str] | None = None
+        self.status_path: Path | None = None
+        if status and command != "devices":
+            self._status_dir = tempfile.TemporaryDirectory(prefix="automata-status-")
+            self.status_path = Path(self._status_dir.name) / "status.jsonl"
+            self.argv += ["--status-file", str(self.status_path)]
         base = {
             k: v
             for k, v in os.environ.items()
@@ -579,6 +593,56 @@ class RuntimeProcess:
             if match is not None:
                 yield match
 
+    def statuses(self, after: int = 0) -> list[dict[str, Any]]:
+        """The child's status snapshots (``StatusSnapshot.to_json``) from the ``after``-th on,
+        oldest first; [] before the first. Needs ``status=True``."""
+        if self.status_path is None:
+            raise RuntimeError("RuntimeProcess(status=True) writes the status as data")
+        try:
+            text = self.status_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return []
+        # Each line is written whole and flushed; a line still being written has no newline.
+        lines = text.split("\n")[:-1]
+        return [json.loads(line) for line in lines[after:]]
+
+    def wait_for_status(
+        self, predicate: Callable[[dict[str, Any]], bool], timeout: float, *, after: int = 0
+    ) -> dict[str, Any] | None:
+        """The first status snapshot (from the ``after``-th on) for which ``predicate`` holds;
+        None once the child has exited without one. A file tells no one it grew: it is read
+        every ``STATUS_POLL_S``. TimeoutError after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while True:
+            exited = self._process().poll() is not None
+            for snap in self.statuses(after):
+                if predicate(snap):
+                    return snap
+            if exited:
+                return None
+            if time.monotonic() > deadline:
+                tail = "\n".join(list(self.lines)[-40:])
+                raise TimeoutError(f"no such status in {timeout:g} s; output:\n{tail}")
+            time.sleep(STATUS_POLL_S)
+
+    def wait_ready(self, timeout: float) -> dict[str, Any]:
+        """The child's first status that says it is ready (every required device streams);
+        TimeoutError after ``timeout`` seconds or once it has exited without one."""
+        snap = self.wait_for_status(lambda s: bool(s["ready"]), timeout)
+        if snap is None:
+            tail = "\n".join(list(self.lines)[-40:])
+            raise TimeoutError(f"automata exited before it was ready; output:\n{tail}")
+        return snap
+
+    def last_status_line(self) -> str:
+        """The newest periodic status as the journal has it ("" before the first)."""
+        periodic = [s for s in self.statuses() if s["kind"] == "interval"]
+        return periodic[-1]["line"] if periodic else ""
+
+    def status_mark(self) -> int:
+        """A position in the status snapshots: pass it to ``statuses(after=...)``."""
+        return len(self.statuses()) if self.status_path is not None else 0
+
     def send_signal(self, sig: int) -> None:
         self._process().send_signal(sig)
 
@@ -618,3 +682,6 @@ class RuntimeProcess:
             self._reader.join(STOP_TIMEOUT_S)
         if proc.stdout is not None:
             proc.stdout.close()
+        if self._status_dir is not None:
+            self._status_dir.cleanup()
+            self._status_dir = None

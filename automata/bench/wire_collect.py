@@ -21,7 +21,7 @@ from automata.bench.sim_world import SimWorld
 from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import Terrain
 from automata.bench.track import CORRIDOR_WIDTH
-from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.wire import START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
 from automata.config import load, shipped
 
 
@@ -88,8 +88,8 @@ def run_wire_collect(
             overrides["controller.carrot_distance"] = str(carrot_distance)
         with bench:
             overrides |= bench.wire.overrides()
-            with RuntimeProcess("collect", overrides) as proc:
-                proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
+            with RuntimeProcess("collect", overrides, status=True) as proc:
+                proc.wait_ready(START_TIMEOUT_S)
                 t0, start_s, start_m = time.monotonic(), sim.time, sim.distance
                 # A wall touched is recorded by the simulator itself; the wait ends early
                 # only if the process does.
@@ -98,10 +98,7 @@ def run_wire_collect(
                 if exited:
                     raise WireCollectError(f"automata collect exited early:\n{proc.output}")
                 sim_seconds, distance = sim.time - start_s, sim.distance - start_m
-                status = next(
-                    (line for line in reversed(proc.lines) if " | " in line and "collect " in line),
-                    "",
-                )
+                status = proc.last_status_line()
                 proc.terminate()
             recordings = len(list(bench.wire.recordings.glob("*.mcap")))
     return WireCollectReport(
@@ -112,5 +109,5 @@ def run_wire_collect(
         distance_m=distance,
         failures=tuple((f.turn, f.kind) for f in world.failures),
         recordings=recordings,
-        last_status=status.split(": ", 1)[-1],
+        last_status=status,
     )

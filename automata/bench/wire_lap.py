@@ -23,7 +23,7 @@ from automata.bench.sim_world import SimWorld
 from automata.bench.simulator import Simulator
 from automata.bench.terrain import backyard
 from automata.bench.track import TRACKS_DIR, load_track
-from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.wire import START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
 from automata.config import load, shipped
 
 # A lap of the backyard track is about 40 m; at the slowest target speed the experiment
@@ -119,10 +119,11 @@ def run_wire_lap(
         crossings: list[float] = []
         with bench:
             overrides |= bench.wire.overrides()
-            with RuntimeProcess("run", overrides, args=("--stats-json", str(stats_file))) as proc:
+            stats = ("--stats-json", str(stats_file))
+            with RuntimeProcess("run", overrides, args=stats, status=True) as proc:
                 if viz is not None:
                     _announce(proc.wait_for_line(VIZ_LINE, START_TIMEOUT_S), viz.out or sys.stdout)
-                proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
+                proc.wait_ready(START_TIMEOUT_S)
                 start_s = sim.time
                 start_distance = sim.distance
                 start_driven = sim.driven
@@ -139,10 +140,7 @@ def run_wire_lap(
                 lap_seconds = sim.time - start_s
                 distance = sim.distance - start_distance
                 driven = sim.driven - start_driven
-                status = next(
-                    (line for line in reversed(proc.lines) if " | " in line and "run " in line),
-                    "",
-                )
+                status = proc.last_status_line()
                 proc.terminate()
             if keep_recording is not None:
                 shutil.copytree(bench.wire.recordings, keep_recording, dirs_exist_ok=True)
@@ -158,7 +156,7 @@ def run_wire_lap(
         mean_cross_track_m=sum(crossings) / len(crossings) if crossings else float("nan"),
         max_cross_track_m=max(crossings, default=float("nan")),
         runtime=runtime,
-        last_status=status.split(": ", 1)[-1],
+        last_status=status,
         pace=pace,
         lap_time_at_pace=track.length / pace if pace > 0.0 else float("nan"),
         ground_speed_mean=time_mean(speeds),

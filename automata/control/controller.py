@@ -16,7 +16,9 @@ inputs (``_Plan.for_step``), and plans for itself otherwise: fed or not, it comm
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 from automata.config import Config, route_file
 from automata.control.ikd import IkdPolicy
@@ -195,6 +197,15 @@ class Controller:
             f"{self.policy.mode} model {pc.model} fallback "
             f"{pc.not_ready + pc.non_finite + pc.out_of_range}{pc.blend_line()}"
         )
+
+    def status_data(self, last: StepResult | None) -> dict[str, Any]:
+        """The policy's mode and its counters (``PolicyCounters``) as data."""
+        pc = self.policy.counters()
+        return {
+            "policy": self.policy.mode,
+            "fallback": pc.not_ready + pc.non_finite + pc.out_of_range,
+            **dataclasses.asdict(pc),
+        }
 
     def model_latency(self) -> ModelLatency | None:
         model = self.policy.model

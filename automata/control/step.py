@@ -13,7 +13,7 @@ that wakes it waits only for what needs that packet.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 from automata.control.ikd import PolicyOutput
 from automata.control.latency import ModelLatency
@@ -64,6 +64,9 @@ class ControlStep(Protocol):
 
     def status(self, last: StepResult | None) -> str:
         """The step's part of the status line after ``last`` (its own counters); "" for none."""
+
+    def status_data(self, last: StepResult | None) -> dict[str, Any]:
+        """The same counters as plain data, for the status as a program reads it."""
 
     def model_latency(self) -> ModelLatency | None:
         """The latency the step's learned model was trained with (None: no model)."""

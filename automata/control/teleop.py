@@ -15,6 +15,9 @@ their checks read (``monitored_inputs(cfg, "collect")``).
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
 from automata.ackermann import Ackermann
 from automata.config import Config, JoystickConfig, route_file
 from automata.control.collect_status import CollectCounters, CollectResult, CollectStatus
@@ -114,6 +117,19 @@ class CollectStep:
         events = () if status is None else status.events
         now = f" ({','.join(e.value for e in events)})" if events else ""
         return f"{self.cfg.collect.drive}{now}: {counters.line()}"
+
+    def status_data(self, last: StepResult | None) -> dict[str, Any]:
+        """The drive, this step's events and the session's counters as data ({}: joystick)."""
+        counters = self.counters
+        if counters is None:
+            return {}
+        status = last.collect if isinstance(last, CollectResult) else None
+        events = () if status is None else status.events
+        return {
+            "drive": self.cfg.collect.drive,
+            "events": [e.value for e in events],
+            **dataclasses.asdict(counters),
+        }
 
     def model_latency(self) -> ModelLatency | None:
         return None  # no learned model collects

@@ -10,8 +10,10 @@ control step, the recorder); this module owns the tasks and stops them in order:
   never bunched); each command goes to the VESC in the step's own loop iteration; an
   exception in the loop brings the process down safely: brake, flush, exit non-zero, and
   systemd restarts us;
-- the status line (and ``STATUS=`` to systemd), ``READY=1`` once every required device
-  streams, and ``WATCHDOG=1`` only while the control loop keeps its schedule (``status``);
+- the status (``status.StatusSnapshot``): its line in the journal and as ``STATUS=`` to
+  systemd, and with ``status_file`` a JSON line of it in that file for the benches and tools;
+  ``READY=1`` once every required device streams, and ``WATCHDOG=1`` only while the control
+  loop keeps its schedule (``status``);
 - the car's latency estimate (``car_latency``);
 - with ``viz.enabled``, the live view (``automata.viz.live``): started first (a port in use
   is logged and the car runs without it), flushed after each step's command has gone out and
@@ -24,11 +26,15 @@ motor, flush the recording, exit 0.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import json
 import logging
 import os
 import signal
 import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import TextIO
 
 from automata import config as config_mod
 from automata import exit_codes
@@ -63,7 +69,9 @@ class Runtime:
         notifier: Notifier | None = None,
         clock: Callable[[], int] = time.monotonic_ns,
         seed: int | None = None,
+        status_file: Path | None = None,
     ) -> None:
+        """``status_file``: append each status as a JSON line there (``StatusSnapshot``)."""
         self.cfg = cfg
         self.mode = mode
         self.clock = clock
@@ -85,6 +93,8 @@ class Runtime:
         self._shutdown = asyncio.Event()
         self._stall = StallHook()
         self._ready_sent = False
+        self._status_file = status_file
+        self._status_out: TextIO | None = None
         # READY=1 as soon as the last required device delivers, not at the next status line.
         for name, driver in self.devices.items():
             if name in self.devices.required:
@@ -269,13 +279,40 @@ class Runtime:
 
     # --- status, readiness, watchdog ------------------------------------------------------
 
-    def status_line(self, now_ns: int) -> str:
-        line = status.status_line(self.mode, self.step_fn, self.loop_stats, self.devices, now_ns)
+    def status_snapshot(self, now_ns: int) -> status.StatusSnapshot:
+        snap = status.snapshot(
+            self.mode, self.step_fn, self.loop_stats, self.devices, now_ns, ready=self._ready_sent
+        )
+        parts = []
         share = self.assembly.republisher
         if share is not None:
-            line = f"{line} | {share.line()}"
+            parts.append(status.Part("republish", share.line(), share.figures()))
         view = self.assembly.view
-        return line if view is None else f"{line} | {view.line()}"
+        if view is not None:
+            stats = view.stats()
+            parts.append(status.Part("viz", stats.line(), dataclasses.asdict(stats)))
+        return snap.with_parts(parts)
+
+    def status_line(self, now_ns: int) -> str:
+        return self.status_snapshot(now_ns).line()
+
+    def _publish_status(self) -> None:
+        """The status now: logged, sent to systemd, and written to the status file."""
+        snap = self.status_snapshot(self.clock())
+        line = snap.line()
+        log.info("%s", line)
+        self.notifier.status(line)
+        self._write_status(snap, "interval")
+
+    def _write_status(self, snap: status.StatusSnapshot, kind: str) -> None:
+        """``kind``: "interval" (the periodic one, as logged) or "ready" (written once)."""
+        if self._status_file is None:
+            return
+        if self._status_out is None:
+            self._status_out = self._status_file.open("a", encoding="utf-8")
+        # One small line a status interval, flushed: a reader never sees half a snapshot.
+        self._status_out.write(json.dumps({"kind": kind, **snap.to_json()}) + "\n")
+        self._status_out.flush()
 
     def stats(self) -> dict[str, float | int | None]:
         """The control loop's figures over the last ``status.latency_window`` steps (ms)."""
@@ -283,19 +320,23 @@ class Runtime:
 
     async def _status_loop(self) -> None:
         interval = self.cfg.status.interval
-        while True:
-            await asyncio.sleep(interval)
-            line = self.status_line(self.clock())
-            log.info("%s", line)
-            self.notifier.status(line)
+        try:
+            while True:
+                await asyncio.sleep(interval)
+                self._publish_status()
+        finally:
+            if self._status_out is not None:
+                self._status_out.close()
+                self._status_out = None
 
     def _check_ready(self, sample: object) -> None:
         """A listener on each required device: READY=1 with the sample that completes the set."""
         if self._ready_sent or not status.devices_ready(self.devices):
             return
         self._ready_sent = True
-        self.notifier.ready("all required devices streaming")
-        log.info("ready: all required devices streaming")
+        self.notifier.ready(status.READY_TEXT)
+        log.info("%s", status.READY_LINE)
+        self._write_status(self.status_snapshot(self.clock()), "ready")  # seen at once
 
     async def _watchdog_loop(self) -> None:
         interval = self.notifier.watchdog_interval

@@ -74,6 +74,10 @@ class ScanRepublisher:
             return
         self.sent += 1
 
+    def figures(self) -> dict[str, object]:
+        """For the status as data: the target, sent, and the failures by kind."""
+        return {"target": list(self.target), "sent": self.sent, "failed": dict(self.failed)}
+
     def line(self) -> str:
         """For the status line: sent, and the failures by kind."""
         failed = ",".join(f"{k}:{n}" for k, n in sorted(self.failed.items())) or "0"

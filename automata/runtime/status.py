@@ -1,15 +1,29 @@
-"""What the process says about itself: the status line, readiness and the watchdog's test.
+"""What the process says about itself: the status, readiness and the watchdog's test.
 
-Pure: each takes the time and the parts it reads. The runtime logs the status line every
-``status.interval`` and sends it as ``STATUS=``; ``READY=1`` goes once every required device
-streams; ``WATCHDOG=1`` only while the control loop keeps its schedule.
+Pure: each takes the time and the parts it reads. The status is a typed snapshot
+(``StatusSnapshot``): the runtime logs it as a line for a person every ``status.interval`` and
+sends that as ``STATUS=``, and writes it as a JSON line for the benches and tools that ask
+(``automata run --status-file``), so no program has to read the log's text. ``READY=1`` goes
+once every required device streams, logged as ``READY_LINE``; ``WATCHDOG=1`` only while the
+control loop keeps its schedule.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Final
+
 from automata.control.step import ControlStep
 from automata.drivers.car_devices import CarDevices
+from automata.drivers.health import HealthSnapshot
 from automata.runtime.pacing import LoopStats
+
+READY_TEXT: Final = "all required devices streaming"
+READY_LINE: Final = f"ready: {READY_TEXT}"
+"""What the process logs once, when it is ready (and sends as READY=1's STATUS=)."""
+STARTING: Final = "starting"  # the supervisor's state before the first step
 
 # The control loop is healthy while its last step is younger than this many periods:
 # WATCHDOG=1 stops after that, and systemd restarts a loop that hangs.
@@ -31,25 +45,113 @@ def devices_ready(devices: CarDevices) -> bool:
     return True
 
 
+@dataclass(frozen=True, slots=True)
+class LoopFigures:
+    """The control loop's part of the status: step time and jitter over the latency window,
+    overruns, what clocks it (the IMU or the timer) and how often that switched."""
+
+    step_p50_ms: float
+    step_p99_ms: float
+    jitter_p99_ms: float
+    overruns: int
+    clock: str
+    clock_switches: int
+
+
+@dataclass(frozen=True, slots=True)
+class Part:
+    """A part of the process beside the loop (the scan republisher, the live view): its text
+    for the line and its figures as data."""
+
+    name: str
+    text: str
+    data: Mapping[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class StatusSnapshot:
+    """The process at one instant: the mode, the supervisor's state and why, every device's
+    health, the loop's figures, the step's own counts, and the parts beside them."""
+
+    t_ns: int  # the process's monotonic clock
+    mode: str
+    state: str  # the supervisor's (STARTING before the first step)
+    reasons: tuple[str, ...]
+    ready: bool
+    devices: tuple[HealthSnapshot, ...]
+    loop: LoopFigures
+    step_text: str  # the step's part of the line ("" for none)
+    step: Mapping[str, Any]  # the same as data (ControlStep.status_data)
+    parts: tuple[Part, ...] = ()
+
+    def line(self) -> str:
+        """The status for a person: the journal's line and systemd's STATUS=."""
+        why = f" ({','.join(self.reasons)})" if self.reasons else ""
+        health = " | ".join(d.line() for d in self.devices)
+        lp = self.loop
+        own = f" | {self.step_text}" if self.step_text else ""
+        parts = "".join(f" | {p.text}" for p in self.parts)
+        return (
+            f"{self.mode} {self.state}{why} | {health} | step p50 {lp.step_p50_ms:.2f}ms "
+            f"p99 {lp.step_p99_ms:.2f}ms jitter p99 {lp.jitter_p99_ms:.2f}ms overruns "
+            f"{lp.overruns} clock {lp.clock} switches {lp.clock_switches}{own}{parts}"
+        )
+
+    def with_parts(self, parts: Sequence[Part]) -> StatusSnapshot:
+        return dataclasses.replace(self, parts=tuple(parts))
+
+    def to_json(self) -> dict[str, Any]:
+        """The status for a program: plain data (one JSON line of ``--status-file``)."""
+        return {
+            "t_ns": self.t_ns,
+            "mode": self.mode,
+            "state": self.state,
+            "reasons": list(self.reasons),
+            "ready": self.ready,
+            "devices": {d.name: dataclasses.asdict(d) for d in self.devices},
+            "loop": dataclasses.asdict(self.loop),
+            "step": dict(self.step),
+            "parts": {p.name: dict(p.data) for p in self.parts},
+            "line": self.line(),
+        }
+
+
+def snapshot(
+    mode: str,
+    step: ControlStep,
+    stats: LoopStats,
+    devices: CarDevices,
+    now_ns: int,
+    *,
+    ready: bool = False,
+) -> StatusSnapshot:
+    """The status now, from the loop's figures, the devices' health and the step's counts."""
+    last = stats.last_result
+    p50, p99 = stats.step_latency.percentiles()
+    _, jitter_p99 = stats.jitter.percentiles()
+    return StatusSnapshot(
+        t_ns=now_ns,
+        mode=mode,
+        state=STARTING if last is None else last.final.state.value,
+        reasons=() if last is None else tuple(r.value for r in last.final.reasons),
+        ready=ready,
+        devices=tuple(d.health.snapshot(now_ns) for _, d in devices.items()),
+        loop=LoopFigures(
+            step_p50_ms=p50,
+            step_p99_ms=p99,
+            jitter_p99_ms=jitter_p99,
+            overruns=stats.overruns,
+            clock=stats.source.value,
+            clock_switches=stats.clock_switches,
+        ),
+        step_text=step.status(last),
+        step=step.status_data(last),
+    )
+
+
 def status_line(
     mode: str, step: ControlStep, stats: LoopStats, devices: CarDevices, now_ns: int
 ) -> str:
     """The mode and the supervisor's state, each device, the loop's figures (with what clocks
     it, the IMU or the timer, and how often that switched), the step's own."""
-    last = stats.last_result
-    state = "starting" if last is None else last.final.state.value
-    reasons = (
-        ""
-        if last is None or not last.final.reasons
-        else (" (" + ",".join(r.value for r in last.final.reasons) + ")")
-    )
-    p50, p99 = stats.step_latency.percentiles()
-    _, jitter_p99 = stats.jitter.percentiles()
-    health = " | ".join(d.health.snapshot(now_ns).line() for _, d in devices.items())
-    own = step.status(last)
-    extra = f" | {own}" if own else ""
-    return (
-        f"{mode} {state}{reasons} | {health} | step p50 {p50:.2f}ms p99 {p99:.2f}ms "
-        f"jitter p99 {jitter_p99:.2f}ms overruns {stats.overruns} "
-        f"clock {stats.source.value} switches {stats.clock_switches}{extra}"
-    )
+    return snapshot(mode, step, stats, devices, now_ns).line()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import pytest
@@ -19,7 +20,14 @@ from automata.drivers.car_devices import CarDevices
 from automata.messages import STOP
 from automata.runtime.assembly import control_step
 from automata.runtime.pacing import LoopStats, Source, Wake
-from automata.runtime.status import devices_ready, status_line
+from automata.runtime.status import (
+    READY_LINE,
+    READY_TEXT,
+    Part,
+    devices_ready,
+    snapshot,
+    status_line,
+)
 
 DOWN = " | ".join(
     f"{name} DOWN (not connected)"
@@ -96,3 +104,40 @@ def test_ready_only_once_every_required_device_is_connected_and_delivered(cfg: C
         if name in devices.required:
             driver.health.record_message(1)
     assert devices_ready(devices)
+
+
+def test_the_status_as_data_says_what_the_line_says(cfg: Config) -> None:
+    stats = LoopStats(8)
+    stats.overruns = 2
+    stats.timed(due_ns=0, start_ns=1_000_000, end_ns=1_500_000)
+    stopped = SupervisorOutput(STOP, State.STOPPING, reasons=(Reason.IMU_STALE,))
+    stats.stepped(1_000_000, StepResult(stopped))
+    step = control_step(cfg, "run")
+    devices = CarDevices.from_config(cfg)
+    snap = snapshot("run", step, stats, devices, 2_000_000, ready=True)
+    assert snap.line() == status_line("run", step, stats, devices, 2_000_000)
+    data = json.loads(json.dumps(snap.to_json()))  # plain JSON, nothing lost on the way
+    assert data["state"] == "stopping"
+    assert data["reasons"] == ["imu_stale"]
+    assert data["ready"] is True
+    assert data["loop"]["overruns"] == 2
+    assert data["loop"]["step_p99_ms"] == pytest.approx(0.5)
+    assert set(data["devices"]) == {
+        "vn100",
+        "vesc",
+        "lidar",
+        "localization",
+        "joystick",
+        "heartbeat",
+    }
+    assert data["devices"]["vn100"]["connected"] is False
+    assert data["step"]["policy"] == cfg.controller.mode
+    assert data["step"]["model"] == 0
+    assert data["step"]["fallback"] == 0
+    assert data["line"] == snap.line()
+    # The parts beside the loop (the scan republisher, the live view) end the line.
+    part = Part("republish", "republish 127.0.0.1:1 sent 3 failed 0", {"sent": 3})
+    more = snap.with_parts([part])
+    assert more.line() == f"{snap.line()} | {part.text}"
+    assert more.to_json()["parts"] == {"republish": {"sent": 3}}
+    assert READY_LINE.endswith(READY_TEXT)
