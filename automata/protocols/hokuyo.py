@@ -40,9 +40,11 @@ from automata.messages import Scan
 from automata.protocols.machine import (
     DecoderWatch,
     Fault,
+    Handshake,
     Lost,
     LostReason,
     Output,
+    Phase,
     Streaming,
     s_to_ns,
 )
@@ -283,6 +285,31 @@ def _output(send: bytes, events: _Events) -> Output[HokuyoEvent]:
 
 # ---------------------------------------------------------------------------- TCP
 
+_Block = scip.Reply | scip.Scan
+_Request = Phase[_Block, scip.Reply]
+
+
+def _request(command: bytes) -> _Request:
+    """A handshake request, answered by the reply that echoes it within ``REPLY_TIMEOUT_S``
+    (blocks before it, such as a stream a previous client left running, are not)."""
+    echo = command.decode("ascii").rstrip("\n")
+
+    def answer(item: _Block) -> scip.Reply | None:
+        return item if isinstance(item, scip.Reply) and item.echo == echo else None
+
+    unanswered = f"no reply to {echo} within {REPLY_TIMEOUT_S:.3f} s"
+    return Phase(echo, command, answer, REPLY_TIMEOUT_S, unanswered)
+
+
+def _requests(steps: tuple[int, int, int]) -> tuple[_Request, ...]:
+    """QT (stop a previous client's stream), PP (the geometry), BM (laser on), MD (stream)."""
+    return (
+        _request(scip.qt()),
+        _request(scip.pp()),
+        _request(scip.bm()),
+        _request(scip.md(*steps)),
+    )
+
 
 class HokuyoSession:
     """One TCP connection to the sensor; see the module docstring. ``address`` heads the
@@ -294,9 +321,9 @@ class HokuyoSession:
         self._decoder = scip.Decoder()
         # Stray blank lines are dropped bytes too: only rejected blocks are errors.
         self._rejects = DecoderWatch(self._decoder.stats, dropped=None)
-        self._awaiting: str | None = None  # the echo of the request in flight
-        self._deadline: int | None = None
-        self._waiting_for = ""  # what the deadline is for, as Lost says it
+        self._handshake = Handshake(_requests(stream.steps), device=address)
+        self._deadline: int | None = None  # of the stream's next scan, once streaming
+        self._waiting_for = ""  # what that deadline is for, as Lost says it
         self._stall_s = 0.0
         self._over = False
         self._answered = False
@@ -307,7 +334,7 @@ class HokuyoSession:
         return self._answered
 
     def start(self, now: int) -> Output[HokuyoEvent]:
-        return Output(self._request(scip.qt(), now))
+        return Output(self._handshake.start(now))
 
     def stop(self) -> bytes:
         """The bytes to send when the driver gives the connection up: the sensor would
@@ -315,14 +342,26 @@ class HokuyoSession:
         return scip.qt()
 
     def next_deadline(self) -> int | None:
-        return None if self._over else self._deadline
+        if self._over:
+            return None
+        if self._handshake.phase is not None:
+            return self._handshake.next_deadline()
+        return self._deadline
 
     def tick(self, now: int) -> Output[HokuyoEvent]:
-        if self._over or self._deadline is None or now < self._deadline:
+        if self._over:
+            return Output()
+        if self._handshake.phase is not None:
+            due = self._handshake.tick(now)
+            if isinstance(due, Lost):
+                self._over = True
+                if not self._answered:
+                    due = Lost(due.reason, f"{due.detail}; {BUSY_HINT}")
+                return _output(b"", [due])
+            return Output(due if isinstance(due, bytes) else due.send)
+        if self._deadline is None or now < self._deadline:
             return Output()
         detail = f"{self._address}: no {self._waiting_for}"
-        if not self._answered:
-            detail = f"{detail}; {BUSY_HINT}"
         return _output(b"", [self._lose(LostReason.TIMEOUT, detail)])
 
     def receive(self, data: bytes, now: int) -> Output[HokuyoEvent]:
@@ -332,20 +371,15 @@ class HokuyoSession:
         events: _Events = list(self._rejects.faults(self._decoder.stats))
         send = b""
         for item in items:
-            if self._awaiting is None:
+            if self._handshake.phase is None:
                 self._streamed(item, now, events)
-            elif isinstance(item, scip.Reply) and item.echo == self._awaiting:
+            elif (reply := self._handshake.answer(item)) is not None:
                 self._answered = True
-                send += self._handshake(item, now, events)
+                send += self._on_reply(reply, now, events)
             # else: before our reply, the stream a previous client left running: skipped
             if self._over:
                 break
         return _output(send, events)
-
-    def _request(self, command: bytes, now: int) -> bytes:
-        self._awaiting = command.decode("ascii").rstrip("\n")
-        self._arm(now, REPLY_TIMEOUT_S, f"reply to {self._awaiting}")
-        return command
 
     def _arm(self, now: int, timeout_s: float, what: str) -> None:
         self._deadline = now + s_to_ns(timeout_s)
@@ -356,13 +390,15 @@ class HokuyoSession:
         return Lost(reason, detail)
 
     def _refused(self, detail: str) -> Lost:
-        return self._lose(LostReason.HANDSHAKE, f"{self._address}: {detail}")
+        self._over = True
+        return self._handshake.refuse(detail)
 
-    def _handshake(self, reply: scip.Reply, now: int, events: _Events) -> bytes:
+    def _on_reply(self, reply: scip.Reply, now: int, events: _Events) -> bytes:
         """The reply to the request in flight: the next request, or the stream begins."""
+        handshake = self._handshake
         command = reply.command
         if command == "QT":
-            return self._request(scip.pp(), now)
+            return handshake.next(now)
         if command == "PP":
             try:
                 params = scip.SensorParams.from_reply(reply)
@@ -371,20 +407,21 @@ class HokuyoSession:
                 return b""
             geometry = self._stream.begin(params)
             if isinstance(geometry, Lost):
+                handshake.end()
                 events.append(self._lose(geometry.reason, geometry.detail))
                 return b""
             events.append(geometry)
             self._stall_s = self._stream.stall_s()
-            return self._request(scip.bm(), now)
+            return handshake.next(now)
         if command == "BM":
             if reply.status not in ("00", "02"):  # 02: the laser was already on
                 events.append(self._refused(f"BM status {reply.status}: {reply.status_meaning}"))
                 return b""
-            return self._request(scip.md(*self._stream.steps), now)
+            return handshake.next(now)
         if reply.status != "00":  # MD
             events.append(self._refused(f"MD status {reply.status}: {reply.status_meaning}"))
             return b""
-        self._awaiting = None
+        handshake.next(now)  # MD was the last: the stream begins
         events.append(Streaming())
         self._arm(now, FIRST_SCAN_TIMEOUT_S, "first scan")
         return b""

@@ -29,16 +29,18 @@ read gave up) are events all the same; the decoder's rejects are ``Fault`` event
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from enum import Enum, auto
 from typing import Final, TypeAlias
 
 from automata.protocols.machine import (
     DecoderWatch,
     Fault,
+    Handshake,
     Lost,
     LostReason,
     Output,
+    Phase,
     Streaming,
     s_to_ns,
 )
@@ -232,10 +234,33 @@ VescEvent: TypeAlias = codec.FwVersion | codec.Values | TimeoutSettings | Stream
 # --- the session ----------------------------------------------------------------------------
 
 
-class _Phase(Enum):
-    FW_VERSION = auto()
-    APPCONF = auto()
-    STREAMING = auto()
+def _reply(kind: type[object]) -> Callable[[codec.Message], codec.Message | None]:
+    """A phase's answer: the message itself if it is of ``kind``."""
+    return lambda msg: msg if isinstance(msg, kind) else None
+
+
+# The handshake's phases: FW_VERSION (id 0 on every firmware) fixes the firmware the session
+# then speaks; GET_APPCONF is encoded for it, and, unanswered, leaves the timeout unknown.
+_FW_VERSION: Final[Phase[codec.Message, codec.Message]] = Phase(
+    "FW_VERSION",
+    codec.encode(codec.GetFwVersion()),
+    _reply(codec.FwVersion),
+    FW_VERSION_TIMEOUT_S,
+    f"no FW_VERSION reply in {FW_VERSION_ATTEMPTS} attempts of {FW_VERSION_TIMEOUT_S:g} s",
+    attempts=FW_VERSION_ATTEMPTS,
+)
+
+
+def _app_conf(request: Callable[[], bytes]) -> Phase[codec.Message, codec.Message]:
+    return Phase(
+        "GET_APPCONF",
+        request,
+        _reply(codec.AppConfTimeout),
+        APPCONF_TIMEOUT_S,
+        f"no GET_APPCONF reply in {APPCONF_ATTEMPTS} attempts of {APPCONF_TIMEOUT_S:g} s",
+        attempts=APPCONF_ATTEMPTS,
+        optional=True,
+    )
 
 
 class VescSession:
@@ -249,12 +274,10 @@ class VescSession:
         self.firmware = codec.DEFAULT_FIRMWARE  # what commands are encoded for, until FW_VERSION
         self.overruns = 0  # schedule ticks skipped because tick() came late
         self._telemetry_timeout_ns = s_to_ns(settings.telemetry_timeout_s)
-        self._phase = _Phase.FW_VERSION
-        self._request = b""  # what the handshake asks, again on each timeout
-        self._attempts = 0
-        self._asks = 0
-        self._ask_timeout_ns = 0
-        self._deadline = 0  # of the handshake's current ask; of the telemetry when streaming
+        app_conf = _app_conf(lambda: codec.encode(codec.GetAppConf(), self.firmware))
+        self._handshake = Handshake((_FW_VERSION, app_conf), device=settings.port)
+        self._streaming = False
+        self._deadline = 0  # of the telemetry, once streaming
         self._command = Schedule(settings.command_rate_hz)  # both start with the streaming
         self._poll = Schedule(settings.poll_rate_hz)
         self._get_values = b""
@@ -262,8 +285,7 @@ class VescSession:
     # --- the Machine protocol ----------------------------------------------------------------
 
     def start(self, now: int) -> Output[VescEvent]:
-        request = codec.encode(codec.GetFwVersion())  # id 0 on every firmware
-        return Output(send=self._ask(request, FW_VERSION_ATTEMPTS, FW_VERSION_TIMEOUT_S, now))
+        return Output(send=self._handshake.start(now))
 
     def receive(self, data: bytes, now: int) -> Output[VescEvent]:
         events: list[VescEvent | Fault | Lost] = []
@@ -274,30 +296,26 @@ class VescSession:
         return Output(send, tuple(events))
 
     def tick(self, now: int) -> Output[VescEvent]:
-        if self._phase is _Phase.STREAMING:
+        if self._streaming:
             return self._stream(now)
-        if now < self._deadline:
-            return Output()
-        if self._asks < self._attempts:
-            return Output(send=self._ask_again(now))
-        if self._phase is _Phase.FW_VERSION:
-            return self._lost(
-                f"no FW_VERSION reply in {FW_VERSION_ATTEMPTS} attempts "
-                f"of {FW_VERSION_TIMEOUT_S:g} s"
-            )
+        due = self._handshake.tick(now)
+        if isinstance(due, bytes):
+            return Output(send=due)  # nothing yet, or the ask again
+        if isinstance(due, Lost):
+            return Output(events=(due,))
+        # GET_APPCONF went unanswered: driving does not wait for it longer.
         events: list[VescEvent | Fault | Lost] = [
             TimeoutSettings(
                 None,
-                f"VESC timeout settings unknown: no GET_APPCONF reply in {APPCONF_ATTEMPTS} "
-                f"attempts of {APPCONF_TIMEOUT_S:g} s; {_CHECK_IN_VESC_TOOL}",
+                f"VESC timeout settings unknown: {due.phase.unanswered}; {_CHECK_IN_VESC_TOOL}",
             )
         ]
         self._begin_streaming(now, events)
-        return Output(events=tuple(events))
+        return Output(due.send, tuple(events))
 
     def next_deadline(self) -> int | None:
-        if self._phase is not _Phase.STREAMING:
-            return self._deadline
+        if not self._streaming:
+            return self._handshake.next_deadline()
         return min(self._command.due, self._poll.due, self._deadline)
 
     # --- a command given now -----------------------------------------------------------------
@@ -305,7 +323,7 @@ class VescSession:
     def command_now(self, now: int) -> Output[VescEvent]:
         """The newest command's frames to write at once (nothing before the handshake is over:
         streaming starts with it); the keepalive then waits a whole period from ``now``."""
-        if self._phase is not _Phase.STREAMING:
+        if not self._streaming:
             return Output()
         events: list[VescEvent | Fault | Lost] = []
         send = self._command_frames(now, events)
@@ -323,37 +341,27 @@ class VescSession:
 
     # --- the steps ---------------------------------------------------------------------------
 
-    def _ask(self, request: bytes, attempts: int, timeout_s: float, now: int) -> bytes:
-        """The first ask of a handshake step: sent now, again at each timeout."""
-        self._request = request
-        self._attempts = attempts
-        self._asks = 0
-        self._ask_timeout_ns = s_to_ns(timeout_s)
-        return self._ask_again(now)
-
-    def _ask_again(self, now: int) -> bytes:
-        self._asks += 1
-        self._deadline = now + self._ask_timeout_ns
-        return self._request
-
     def _on_message(
         self, msg: codec.Message, now: int, events: list[VescEvent | Fault | Lost]
     ) -> bytes:
         """Act on one decoded reply; return what to send in answer."""
-        phase = self._phase
+        handshake = self._handshake
         if isinstance(msg, codec.FwVersion):
             events.append(msg)  # in the handshake, or a late answer to an earlier attempt
-            if phase is _Phase.FW_VERSION:
+            if handshake.answer(msg) is not None:
                 self.firmware = msg.version
                 return self._read_app_conf(now, events)
         elif isinstance(msg, codec.AppConfTimeout):
-            if phase is _Phase.FW_VERSION:
+            if handshake.phase is _FW_VERSION:
                 return b""  # not asked yet in this session
             warning = firmware_timeout_warning(msg)
             events.append(TimeoutSettings(msg, None if warning is None else f"VESC {warning}"))
-            if phase is _Phase.APPCONF:
-                self._begin_streaming(now, events)
-        elif isinstance(msg, codec.Values) and phase is _Phase.STREAMING:
+            if handshake.answer(msg) is not None:
+                send = handshake.next(now)
+                if handshake.phase is None:
+                    self._begin_streaming(now, events)
+                return send
+        elif isinstance(msg, codec.Values) and self._streaming:
             self._deadline = now + self._telemetry_timeout_ns
             events.append(msg)
         return b""
@@ -368,16 +376,15 @@ class VescSession:
                     f"{major}.{minor:02d} is not confirmed; {_CHECK_IN_VESC_TOOL}",
                 )
             )
+            self._handshake.end()
             self._begin_streaming(now, events)
             return b""
         events.append(TimeoutSettings(None, None))  # being read: unknown until it answers
-        self._phase = _Phase.APPCONF
-        request = codec.encode(codec.GetAppConf(), self.firmware)
-        return self._ask(request, APPCONF_ATTEMPTS, APPCONF_TIMEOUT_S, now)
+        return self._handshake.next(now)
 
     def _begin_streaming(self, now: int, events: list[VescEvent | Fault | Lost]) -> None:
         """Both schedules start at ``now``: their first tick is due at once."""
-        self._phase = _Phase.STREAMING
+        self._streaming = True
         self._command.restart(now)
         self._poll.restart(now)
         self._get_values = codec.encode(codec.GetValues(), self.firmware)

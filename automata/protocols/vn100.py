@@ -37,9 +37,11 @@ from automata.messages import ImuSample, Vec3
 from automata.protocols.machine import (
     DecoderWatch,
     Fault,
+    Handshake,
     Lost,
     LostReason,
     Output,
+    Phase,
     Streaming,
     s_to_ns,
 )
@@ -140,17 +142,12 @@ class RateMeasured:
 
 Vn100Event: TypeAlias = ImuSample | ModelRead | Streaming | PacketsMissed | RateMeasured
 _Events: TypeAlias = list[Vn100Event | Fault | Lost]
-# A reply to one configure step: None if the message is not it, else what it means.
-_Expect: TypeAlias = Callable[[Message], tuple[ModelRead | Lost, ...] | None]
+# What the reply to one configure step means: what to report, or the Lost it ends with.
+_Answer: TypeAlias = tuple[ModelRead | Lost, ...]
+_Expect: TypeAlias = Callable[[Message], _Answer | None]
+_Step: TypeAlias = Phase[Message, _Answer]
 _Reading: TypeAlias = tuple[int | None, Vec3, Vec3]
 _NOTHING: Output[Vn100Event] = Output()
-
-
-@dataclass(frozen=True, slots=True)
-class _Step:
-    what: str  # names the step in the handshake error
-    request: bytes
-    expect: _Expect
 
 
 class Vn100Session:
@@ -168,12 +165,9 @@ class Vn100Session:
         self.period_ns = round(1e9 / rate_hz)
         self.stall_timeout_s = stall_timeout_s(rate_hz)
         self._stall_ns = s_to_ns(self.stall_timeout_s)
-        self._reply_ns = s_to_ns(REPLY_TIMEOUT_S)
         self._decoder = vn.Decoder()
         self._rejects = DecoderWatch(self._decoder.stats, dropped=GARBAGE)
-        self._steps = () if output is None else _configure_steps(output)
-        self._step = 0
-        self._sent_at = 0  # when the current step's request went out
+        self._handshake = Handshake(() if output is None else _configure_steps(output))
         self._streaming = False
         self._lost = False
         self._last_stamp = last_stamp
@@ -187,10 +181,10 @@ class Vn100Session:
     # --- the Machine interface --------------------------------------------------------------
 
     def start(self, now: int) -> Output[Vn100Event]:
-        if not self._steps:
+        send = self._handshake.start(now)
+        if self._handshake.phase is None:  # ASCII mode: nothing to configure
             return Output(events=(self._begin_stream(now),))
-        self._sent_at = now
-        return Output(send=self._steps[0].request)
+        return Output(send=send)
 
     def receive(self, data: bytes, now: int) -> Output[Vn100Event]:
         if self._lost:
@@ -199,22 +193,23 @@ class Vn100Session:
         events: _Events = list(self._rejects.faults(self._decoder.stats))
         send = b""
         i = 0
-        while not self._streaming and i < len(messages):
+        handshake = self._handshake
+        while (step := handshake.phase) is not None and i < len(messages):
             msg = messages[i]
             i += 1
-            step = self._steps[self._step]
             if isinstance(msg, VnError):
-                events.append(
-                    Lost(LostReason.HANDSHAKE, f"{step.what}: $VNERR {msg.code} ({msg.meaning})")
-                )
+                events.append(handshake.refuse(f"{step.name}: $VNERR {msg.code} ({msg.meaning})"))
                 return self._end(send, events)
-            answer = step.expect(msg)
+            answer = handshake.answer(msg)
             if answer is None:
                 continue  # async data still streaming, or not this step's reply
             events.extend(answer)
             if any(isinstance(e, Lost) for e in answer):
+                handshake.end()
                 return self._end(send, events)
-            send += self._next_step(now, events)
+            send += handshake.next(now)
+            if handshake.phase is None:
+                events.append(self._begin_stream(now))
         if self._streaming:
             self._last_bytes = now
             self._stream(messages[i:], now, events)
@@ -229,32 +224,26 @@ class Vn100Session:
         return Output(send, tuple(events))
 
     def tick(self, now: int) -> Output[Vn100Event]:
-        deadline = self.next_deadline()
-        if deadline is None or now < deadline:
+        if self._lost:
             return _NOTHING
-        if self._streaming:
-            detail = f"no data for {self.stall_timeout_s} s"
-        else:
-            detail = f"{self._steps[self._step].what}: no reply within {REPLY_TIMEOUT_S} s"
-        return self._end(b"", [Lost(LostReason.TIMEOUT, detail)])
+        if not self._streaming:
+            due = self._handshake.tick(now)
+            if isinstance(due, Lost):
+                return self._end(b"", [due])
+            send = due if isinstance(due, bytes) else due.send
+            return Output(send=send) if send else _NOTHING
+        if now < self._last_bytes + self._stall_ns:
+            return _NOTHING
+        return self._end(b"", [Lost(LostReason.TIMEOUT, f"no data for {self.stall_timeout_s} s")])
 
     def next_deadline(self) -> int | None:
         if self._lost:
             return None
         if self._streaming:
             return self._last_bytes + self._stall_ns
-        return self._sent_at + self._reply_ns
+        return self._handshake.next_deadline()
 
     # --- the configure sequence -------------------------------------------------------------
-
-    def _next_step(self, now: int, events: _Events) -> bytes:
-        """The current step was answered: the next one's request, or the stream begins."""
-        self._step += 1
-        if self._step == len(self._steps):
-            events.append(self._begin_stream(now))
-            return b""
-        self._sent_at = now
-        return self._steps[self._step].request
 
     def _begin_stream(self, now: int) -> Streaming:
         self._streaming = True
@@ -357,6 +346,13 @@ class Vn100Session:
         events.append(RateMeasured(rate, low))
 
 
+def _step(name: str, request: bytes, expect: _Expect) -> _Step:
+    """A configure step: one ask, answered within ``REPLY_TIMEOUT_S``."""
+    return Phase(
+        name, request, expect, REPLY_TIMEOUT_S, f"{name}: no reply within {REPLY_TIMEOUT_S} s"
+    )
+
+
 def _configure_steps(output: BinaryOutput) -> tuple[_Step, ...]:
     wrote = ",".join(output.register_values())
 
@@ -367,18 +363,18 @@ def _configure_steps(output: BinaryOutput) -> tuple[_Step, ...]:
         return (Lost(LostReason.HANDSHAKE, detail),)
 
     return (
-        _Step("pause async output", vn.pause_async(), _asy_echo("0")),
-        _Step(
+        _step("pause async output", vn.pause_async(), _asy_echo("0")),
+        _step(
             "ASCII output off",
             vn.write_ascii_output_type(AsciiOutput.OFF),
             _register(vn.REG_ASCII_OUTPUT_TYPE, "WRG", ascii_off),
         ),
-        _Step(
+        _step(
             "read model",
             vn.read_register(vn.REG_MODEL_NUMBER),
             _register(vn.REG_MODEL_NUMBER, "RRG", lambda r: (ModelRead(",".join(r.values)),)),
         ),
-        _Step(
+        _step(
             "configure binary output 1",
             vn.write_binary_output(BINARY_OUTPUT_INDEX, output),
             _register(
@@ -387,7 +383,7 @@ def _configure_steps(output: BinaryOutput) -> tuple[_Step, ...]:
                 lambda r: _check_output(r, output, f"write of {wrote} echoed as"),
             ),
         ),
-        _Step(
+        _step(
             "read back binary output 1",
             vn.read_register(vn.REG_BINARY_OUTPUT_1),
             _register(
@@ -396,12 +392,12 @@ def _configure_steps(output: BinaryOutput) -> tuple[_Step, ...]:
                 lambda r: _check_output(r, output, f"wrote {wrote}, register 75 reads back"),
             ),
         ),
-        _Step("resume async output", vn.resume_async(), _asy_echo("1")),
+        _step("resume async output", vn.resume_async(), _asy_echo("1")),
     )
 
 
 def _asy_echo(state: str) -> _Expect:
-    def expect(msg: Message) -> tuple[ModelRead | Lost, ...] | None:
+    def expect(msg: Message) -> _Answer | None:
         if isinstance(msg, Sentence) and msg.header == "VNASY" and msg.fields == (state,):
             return ()
         return None
@@ -409,10 +405,8 @@ def _asy_echo(state: str) -> _Expect:
     return expect
 
 
-def _register(
-    register: int, kind: str, then: Callable[[RegisterReply], tuple[ModelRead | Lost, ...]]
-) -> _Expect:
-    def expect(msg: Message) -> tuple[ModelRead | Lost, ...] | None:
+def _register(register: int, kind: str, then: Callable[[RegisterReply], _Answer]) -> _Expect:
+    def expect(msg: Message) -> _Answer | None:
         if isinstance(msg, RegisterReply) and msg.kind == kind and msg.register == register:
             return then(msg)
         return None
