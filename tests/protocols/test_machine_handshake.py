@@ -6,9 +6,19 @@ from __future__ import annotations
 
 import pytest
 
-from automata.protocols.machine import Handshake, Lost, LostReason, Phase, Skipped, s_to_ns
+from automata.protocols import vesc
+from automata.protocols.machine import (
+    Handshake,
+    Lost,
+    LostReason,
+    Output,
+    Phase,
+    Skipped,
+    s_to_ns,
+)
 
 MS = 1_000_000
+SETTINGS = vesc.SessionSettings("/dev/vesc", command_rate_hz=50, poll_rate_hz=50, brake_current_a=5)
 
 
 def _echo(word: str) -> Phase[str, str]:
@@ -151,3 +161,21 @@ def test_fed_whole_or_byte_by_byte_a_machine_sends_the_same_asks(chunk: int) -> 
     # The second "ok hello" came while MODE was in flight: not its reply, nothing asked.
     assert sent == b"hello\nmode\n"
     assert device.streaming
+
+
+def test_a_vesc_whose_handshake_was_lost_stays_lost() -> None:
+    # The session loop ends a session at its Lost; the machine says the same: no deadline.
+    m = vesc.VescSession(SETTINGS, vesc.Commands(0.5))
+    now = 0
+    sent = [m.start(now).send]
+    while (deadline := m.next_deadline()) is not None:
+        now = deadline
+        out = m.tick(now)
+        sent.append(out.send)
+        if out.events:
+            break
+    assert len(sent) == vesc.FW_VERSION_ATTEMPTS + 1  # the asks, then the tick that gave up
+    assert out.events == (
+        Lost(LostReason.TIMEOUT, "/dev/vesc: no FW_VERSION reply in 5 attempts of 0.2 s"),
+    )
+    assert (m.next_deadline(), m.tick(now + 10**9)) == (None, Output())
