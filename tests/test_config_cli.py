@@ -88,11 +88,15 @@ def test_warnings_go_to_stderr_and_the_exit_status_stays_0(
     status = cli.main(["check-config", "bench", "--set", "localization.bind_host=0.0.0.0"])
     captured = capsys.readouterr()
     assert status == 0
-    assert captured.err.splitlines() == [
+    *warning, summary = captured.err.splitlines()
+    assert " ".join(w.strip() for w in warning) == (
         "automata check-config: warning: localization.bind_host: '0.0.0.0' is not loopback: "
         "localization.allow_sources is empty, so any host on that network can send this input "
         "(list the sender there, or bind 127.0.0.1)"
-    ]
+    )
+    assert all(len(w) <= 100 for w in warning)  # wrapped for a terminal, the why indented
+    assert all(w.startswith("    ") for w in warning[1:])
+    assert summary.endswith("usable, 1 warning(s) above: read each before driving")
     printed = yaml.safe_load(captured.out)
     assert printed["localization"]["bind_host"] == "0.0.0.0"
     assert "# localization.age_from auto: poses aged by arrival" in captured.out
@@ -103,8 +107,10 @@ def test_the_real_car_config_warns_only_about_its_gamepad(
 ) -> None:
     assert cli.main(["check-config", str(config.shipped("ut_automata"))]) == 0
     captured = capsys.readouterr()
-    (line,) = captured.err.splitlines()
-    assert line.startswith("automata check-config: warning: supervisor.deadman_link: ")
+    first, *_ = captured.err.splitlines()
+    assert first.startswith("automata check-config: warning: supervisor.deadman_link: ")
+    assert captured.err.count("warning: ") == 1
+    assert captured.err.splitlines()[-1].endswith("1 warning(s) above: read each before driving")
     assert "# localization.age_from auto: poses aged by stamp" in captured.out
 
 
@@ -113,7 +119,7 @@ def test_a_gamepad_deadman_is_said_to_be_unable_to_prove_it_is_alive(
 ) -> None:
     """The real car's config: valid (exit 0), but the operator is told what the pad cannot do."""
     status = cli.main(["check-config", "ut_automata"])
-    err = capsys.readouterr().err
+    err = " ".join(line.strip() for line in capsys.readouterr().err.splitlines())  # unwrapped
     assert status == 0
     assert "warning: supervisor.deadman_link:" in err
     assert "cannot prove it is alive" in err
@@ -123,6 +129,7 @@ def test_a_gamepad_deadman_is_said_to_be_unable_to_prove_it_is_alive(
 def test_a_heartbeat_deadman_has_no_such_warning(capsys: pytest.CaptureFixture[str]) -> None:
     status = cli.main(["check-config", "ut_automata", "--set", "supervisor.deadman_link=heartbeat"])
     assert status == 0
+    assert capsys.readouterr().err.splitlines()[-1].endswith(": usable, no warning")
 
 
 def test_check_config_warns_of_random_drive_without_a_geofence(
@@ -137,7 +144,7 @@ def test_check_config_warns_of_random_drive_without_a_geofence(
         "route.file=null",
     ]
     assert cli.main(args) == 0
-    err = capsys.readouterr().err
+    err = " ".join(line.strip() for line in capsys.readouterr().err.splitlines())  # unwrapped
     assert "warning: collect.geofence_m:" in err
     assert "no geofence" in err
     assert cli.main(["check-config", "ut_automata", "--set", "collect.drive=random"]) == 0

@@ -23,7 +23,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -415,13 +415,31 @@ def _run_collect(args: argparse.Namespace) -> int:
             f"samples, {result.dropped} dropped, in {wall:.1f} s"
         )
         if result.track is not None:
-            what = ", ".join(f"{f.kind} at {f.turn} ({f.t:.1f} s)" for f in result.failures)
+            what = ", ".join(
+                f"{f.kind} at {f.turn}, {f.t:.1f} s into the drive" for f in result.failures
+            )
             print(f"  walls touched: {collisions}; failures: {what or 'none'}")
+            stuck = len(result.failures) - collisions
+            if stuck:
+                # A stuck car is put back on the route by the bench and driving goes on; the
+                # samples it stood for are dropped as slow when the data is built.
+                print(
+                    f"  {stuck} time(s) stuck and put back on the route: the recording is "
+                    "usable (the standing samples are dropped when training)"
+                )
+        print(f"  training samples: {len(data)} ({_drops(data.drops)})")
         if counters is not None:
             print(f"  collector: {counters.line()}")
         print("\n".join(commanded.lines("  commanded (v_c, c_c)")))
         print("\n".join(achieved.lines("  achieved (v_r, c_r)")))
     return exit_codes.OK if result.dropped == 0 and collisions == 0 else exit_codes.FAILURE
+
+
+def _drops(drops: Mapping[str, int]) -> str:
+    total = sum(drops.values())
+    if not total:
+        return "none dropped"
+    return "dropped: " + ", ".join(f"{n} {why}" for why, n in sorted(drops.items()) if n)
 
 
 # --- lap -----------------------------------------------------------------------------------

@@ -259,6 +259,7 @@ def test_cli_lap_and_collect(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert 0.0 < lap["ground_speed"] < lap["plan_speed"] <= 2.5
     out = tmp_path / "rec" / "data.mcap"
     assert main(["bench", "collect", "--out", str(out), "--minutes", "0.1", "--seed", "3"]) == 0
+    assert "training samples: " in capsys.readouterr().out  # what the recording gives
     assert out.is_file()
     assert list(out.parent.iterdir()) == [out]  # no leftovers next to it
     # An existing recording is not overwritten: refused as given, before anything runs.
