@@ -650,7 +650,9 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
     else:
         print(report.text())
         if args.keep_recording is not None:
-            print(f"  recording kept in {args.keep_recording}")
+            kept = sorted(args.keep_recording.glob("*.mcap"))
+            for f in kept:
+                print(f"  recording kept: {f} (automata replay {f}; or open it in Foxglove)")
         if base is not None:
             print(f"the baseline on the same lap:\n{base.text()}")
             print(

@@ -75,10 +75,12 @@ class WireLapReport:
             f"jumps left out), ground speed {self.ground_speed_mean:.2f} m/s",
             f"  cross-track error: mean {self.mean_cross_track_m:.3f} m, max "
             f"{self.max_cross_track_m:.3f} m",
-            f"  control loop: {rt.get('steps')} steps, step p50/p99 "
+            f"  control loop at exit: {rt.get('steps')} steps, step p50/p99 "
             f"{_ms(rt.get('step_p50_ms'))}/{_ms(rt.get('step_p99_ms'))} ms, jitter p99 "
             f"{_ms(rt.get('jitter_p99_ms'))} ms, overruns {rt.get('overruns')}",
-            f"  last status: {self.last_status}",
+            f"  last status line, before the lap's end: {self.last_status}",
+            "  (the bench's config sets supervisor.require_deadman: false, so it arms with "
+            "the joystick DOWN; a car's config must not)",
         ]
         return "\n".join(lines)
 

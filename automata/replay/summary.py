@@ -275,7 +275,36 @@ def format_text(summary: Mapping[str, Any]) -> str:
             f"{_f(d['curvature']['max_abs'])} | {_f(m['curvature']['rms'])} | "
             f"{_f(p['curvature']['mean'])} |"
         )
+    lines += ["", *COLUMNS, "", verdict(summary)]
     return "\n".join(lines) + "\n"
+
+
+COLUMNS: Final = (
+    "replayed-sent: the replayed command less the one the recording sent (0: reproduced);",
+    "car-u_B c RMS: how far the curvature the car drove (gyro / wheel speed) was from the "
+    "plan's u_B;",
+    "policy-u_B c mean: which way the replayed policy moves u_B's curvature (the same sign as "
+    "the turn where the car understeered: it corrects the right way).",
+)
+
+
+def verdict(summary: Mapping[str, Any]) -> str:
+    """One line: did the replay reproduce the recording, and what the policy does to u_B."""
+    ov = summary["overall"]
+    steps, same = ov["steps"], ov["same_as_sent"]
+    if not steps:
+        return "verdict: no control step to replay"
+    if same == steps:
+        head = "verdict: reproduced: every replayed command is the one sent"
+    else:
+        rs = ov["replayed_minus_sent"]
+        head = (
+            f"verdict: {steps - same} of {steps} replayed commands differ from those sent "
+            f"(speed RMS {_f(rs['speed']['rms'])} m/s, curvature RMS "
+            f"{_f(rs['curvature']['rms'])} 1/m)"
+        )
+    share = summary["pace"]["sent_share_of_plan"]
+    return f"{head}; the car was sent {_f(share)} of the plan's (u_B's) speed"
 
 
 def _pace_line(p: Mapping[str, Any]) -> str:

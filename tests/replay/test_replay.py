@@ -92,6 +92,14 @@ def test_another_model_is_compared_with_what_was_sent(learned_drive: list[Path])
     measured = [s.measured_speed for s in result.steps if math.isfinite(s.measured_speed)]
     assert len(measured) > 0.8 * len(result.steps)
     assert max(measured) > 1.0  # the car drove
+    from automata.replay.summary import format_text, step_rows, summarise
+    from automata.replay.turns import turn_zones
+
+    zones = turn_zones(result.route)
+    rows = step_rows(result, result.route, zones)
+    text = format_text(summarise(result, rows, zones, {}))
+    verdict = next(line for line in text.splitlines() if line.startswith("verdict: "))
+    assert f"of {len(rows)} replayed commands differ from those sent" in verdict
 
 
 def test_the_cli_writes_steps_summary_and_plot(
@@ -125,7 +133,10 @@ def test_the_cli_writes_steps_summary_and_plot(
     assert 0.5 < pace["pose_speed"] == pytest.approx(pace["progress_m"] / pace["seconds"])
     assert pace["pose_speed"] < pace["plan_speed"] <= 2.0  # it started from rest
     assert 0.8 < pace["sent_share_of_plan"] < 1.05
-    assert "pace: " in (out / "summary.txt").read_text()
+    text = (out / "summary.txt").read_text()
+    assert "pace: " in text
+    assert "verdict: reproduced: every replayed command is the one sent" in text
+    assert "car-u_B c RMS: " in text  # the columns are explained
 
 
 def test_the_cli_replays_with_the_recorded_config_and_model_by_default(
