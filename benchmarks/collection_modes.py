@@ -29,7 +29,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from automata.bench.experiment import (
+from automata.bench.fast.experiment import (
     CARROT_DISTANCE,
     ExperimentConfig,
     collect,
@@ -37,8 +37,9 @@ from automata.bench.experiment import (
     lap_seed,
     train_models,
 )
-from automata.bench.fast import CollectDrive, LapSpec, TrackName
-from automata.bench.track import CORRIDOR_WIDTH
+from automata.bench.fast.mode import LapSpec
+from automata.bench.sim.track import CORRIDOR_WIDTH
+from automata.bench.worlds import CollectDrive, TrackName
 from automata.control.ikd import Mode
 from automata.control.latency import estimate_latency
 from automata.learn.dataset import DatasetConfig, read_sessions

@@ -17,8 +17,8 @@ import json
 import time
 from pathlib import Path
 
-from automata.bench.experiment import CARROT_DISTANCE, Models, drive, lap_seed
-from automata.bench.fast import LapSpec, run_lap
+from automata.bench.fast.experiment import CARROT_DISTANCE, Models, drive, lap_seed
+from automata.bench.fast.mode import LapSpec, run_lap
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEED = 2.0

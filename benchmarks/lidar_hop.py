@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from automata.bench.devices.fake_hokuyo import FakeHokuyo
+from automata.bench.wire.devices.fake_hokuyo import FakeHokuyo
 from automata.bridges.scan_relay import to_laser_scan
 from automata.bridges.udp_scan import ScanReceiver, fill_message
 from automata.bridges.urg_udp import ScanForwarder

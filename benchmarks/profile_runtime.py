@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/profile_runtime.py [--seconds N] [--top K]
         [--modes run collect] [--against DIR] [--no-profile]
 
-Each mode drives the simulated backyard track through the fakes of ``automata.bench.wire``
+Each mode drives the simulated backyard track through the fakes of ``automata.bench.wire.bench``
 (200 Hz IMU, 40 Hz scans, 40 Hz poses; the process steps at 40 Hz): ``run`` in learned mode
 with ``models/backyard_learned.onnx``, ``collect`` with ``collect.drive: route`` (the planner's
 arc plus a perturbation, checked against the scan). For each mode:
@@ -39,12 +39,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from automata.bench.fast import COLLECT_STUCK_S, TRACKS, track_for
-from automata.bench.sim_world import SimWorld
-from automata.bench.simulator import SimConfig, Simulator
-from automata.bench.terrain import Terrain, backyard
-from automata.bench.track import CORRIDOR_WIDTH
-from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.sim.failures import COLLECT_STUCK_S
+from automata.bench.sim.simulator import SimConfig, Simulator
+from automata.bench.sim.terrain import Terrain, backyard
+from automata.bench.sim.track import CORRIDOR_WIDTH
+from automata.bench.wire.bench import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.wire.sim_world import SimWorld
+from automata.bench.worlds import WORLDS, track_for
 from automata.config import load, shipped
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,7 +70,7 @@ class Tree:
 def _world(mode: Mode, seed: int) -> SimWorld:
     """The simulator as the wire lap (run) and the wire collection (collect) set it up."""
     car = load(shipped("bench")).car
-    setup = TRACKS[TRACK]
+    setup = WORLDS[TRACK]
     walls = track_for(setup.route_file, CORRIDOR_WIDTH)
     if mode == "run":
         return SimWorld(Simulator(walls, backyard(seed), seed=seed), car)
@@ -81,7 +82,7 @@ def _world(mode: Mode, seed: int) -> SimWorld:
 
 
 def _overrides(mode: Mode, record: bool) -> dict[str, str]:
-    out = {"record.enabled": str(record).lower(), "route.file": str(TRACKS[TRACK].route_file)}
+    out = {"record.enabled": str(record).lower(), "route.file": str(WORLDS[TRACK].route_file)}
     if mode == "run":
         return out | {"controller.mode": "learned", "controller.model": str(MODEL)}
     return out | {"collect.drive": "route", "collect.seed": "0"}

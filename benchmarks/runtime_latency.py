@@ -6,7 +6,7 @@ wire, what clocks the loop, step time, jitter, CPU; quiet and beside a CPU hog.
 
 The process runs in learned mode at the car's rates (200 Hz IMU, 40 Hz scans and poses,
 40 Hz control, the VESC keepalive at 50 Hz, recording on) against the fakes of
-``automata.bench.wire``, on a treadmill: the pose stays at the start of the route, so the
+``automata.bench.wire.bench``, on a treadmill: the pose stays at the start of the route, so the
 baseline always asks to drive, and the VESC's ERPM follows its command.
 
 - imu_to_command: from an IMU packet written into the pty to the first VESC command read on
@@ -80,11 +80,11 @@ from onnx import TensorProto, helper
 from automata import config
 from automata import model_contract as mi
 from automata.ackermann import Ackermann
-from automata.bench.devices.fake_vesc import MotorCommand, MotorState, Received
-from automata.bench.kinematic_world import MAX_RANGE_MM
-from automata.bench.lidar_sim import N_BEAMS
-from automata.bench.wire import READY_LINE, RuntimeProcess, Wire, WireThread
-from automata.bench.wire_lap import VIZ_LINE
+from automata.bench.sim.lidar_sim import N_BEAMS
+from automata.bench.wire.bench import READY_LINE, RuntimeProcess, Wire, WireThread
+from automata.bench.wire.devices.fake_vesc import MotorCommand, MotorState, Received
+from automata.bench.wire.kinematic_world import MAX_RANGE_MM
+from automata.bench.wire.lap import VIZ_LINE
 from automata.messages import ImuSample
 from automata.planning.route import load_route
 from automata.record import schema

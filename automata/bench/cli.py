@@ -29,15 +29,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from automata import exit_codes
+from automata.bench.worlds import TRACK_NAMES
 from automata.config import ConfigError
 
 if TYPE_CHECKING:
-    from automata.bench.experiment import ExperimentConfig
-    from automata.bench.fast import LapResult
+    from automata.bench.fast.experiment import ExperimentConfig
+    from automata.bench.fast.mode import LapResult
 
 DEFAULT_OUT = Path("bench-experiment")  # relative to where the command is typed
-# fast.TRACKS' names (a test keeps them equal): not imported, fast pulls in the whole runtime.
-TRACK_CHOICES = ("backyard", "indoor", "hall")
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +108,7 @@ _FIELD = "field"  # --collect-track: the wall-free field (ExperimentConfig.colle
 def _add_collect_where(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--collect-track",
-        choices=(*TRACK_CHOICES, _FIELD),
+        choices=(*TRACK_NAMES, _FIELD),
         default=None,
         help="collect the training data on this track between its walls (default: backyard, "
         "as a user must); field: the endless wall-free field, with the random driver",
@@ -170,8 +169,8 @@ def _collect_where(cfg: ExperimentConfig, args: argparse.Namespace) -> Experimen
 
 
 def _run_experiment(args: argparse.Namespace) -> int:
-    from automata.bench.experiment import ExperimentConfig, Models, run_experiment, to_json_all
-    from automata.bench.report import format_text
+    from automata.bench.fast.experiment import ExperimentConfig, Models, run_experiment, to_json_all
+    from automata.bench.fast.report import format_text
 
     cfg = ExperimentConfig.quick(args.seed) if args.quick else ExperimentConfig(seed=args.seed)
     try:
@@ -231,7 +230,7 @@ def _configure_models(p: argparse.ArgumentParser) -> None:
 
 
 def _run_models(args: argparse.Namespace) -> int:
-    from automata.bench.experiment import (
+    from automata.bench.fast.experiment import (
         HALL,
         ExperimentConfig,
         collect,
@@ -239,6 +238,7 @@ def _run_models(args: argparse.Namespace) -> int:
         train_backyard,
         train_models,
     )
+    from automata.learn.model_diff import model_differences
 
     try:
         cfg = _with_train_seeds(_collect_where(ExperimentConfig(seed=args.seed), args), args)
@@ -279,41 +279,12 @@ def _run_models(args: argparse.Namespace) -> int:
     same = True
     for ours in built:
         theirs = args.compare / ours.name
-        differences = _model_differences(ours, theirs)
+        differences = model_differences(ours, theirs)
         same = same and not differences
         print(f"  {ours.name}: " + ("identical to " + str(theirs) if not differences else ""))
         for d in differences:
             print(f"    {d}")
     return exit_codes.OK if same else exit_codes.FAILURE
-
-
-def _model_differences(a: Path, b: Path) -> list[str]:
-    """How two exported models differ in weights, graph and data hash (not in their dates)."""
-    import onnx
-    from onnx import numpy_helper
-
-    from automata import model_contract as mi
-
-    if not b.is_file():
-        return [f"{b}: no such model"]
-    ma, mb = onnx.load(str(a)), onnx.load(str(b))
-    out = []
-    wa = {t.name: numpy_helper.to_array(t) for t in ma.graph.initializer}
-    wb = {t.name: numpy_helper.to_array(t) for t in mb.graph.initializer}
-    if wa.keys() != wb.keys():
-        out.append(f"weights named differently: {sorted(wa.keys() ^ wb.keys())}")
-    out += [
-        f"weights {k} differ"
-        for k in sorted(wa.keys() & wb.keys())
-        if wa[k].tobytes() != wb[k].tobytes()
-    ]
-    if [n.op_type for n in ma.graph.node] != [n.op_type for n in mb.graph.node]:
-        out.append("graphs differ")
-    meta_a = {p.key: p.value for p in ma.metadata_props}
-    meta_b = {p.key: p.value for p in mb.metadata_props}
-    if meta_a.get(mi.META_DATA_HASH) != meta_b.get(mi.META_DATA_HASH):
-        out.append(f"data hash {meta_a.get(mi.META_DATA_HASH)} != {meta_b.get(mi.META_DATA_HASH)}")
-    return out
 
 
 # --- collect -------------------------------------------------------------------------------
@@ -326,7 +297,7 @@ def _configure_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--terrain-seed", type=int, default=0)
     p.add_argument(
         "--track",
-        choices=TRACK_CHOICES,
+        choices=TRACK_NAMES,
         default=None,
         help="collect on this track between its walls, as a user must (default: the "
         "wall-free field the shipped models were collected in)",
@@ -342,9 +313,9 @@ def _configure_collect(p: argparse.ArgumentParser) -> None:
 
 
 def _run_collect(args: argparse.Namespace) -> int:
-    from automata.bench.coverage import coverage
-    from automata.bench.experiment import CARROT_DISTANCE
-    from automata.bench.fast import run_collection
+    from automata.bench.fast.coverage import coverage
+    from automata.bench.fast.mode import run_collection
+    from automata.bench.worlds import CARROT_DISTANCE
     from automata.learn.dataset import build_dataset
     from automata.learn.errors import DataError
 
@@ -449,15 +420,16 @@ def _configure_lap(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("baseline", "ablation", "learned"), default="baseline")
     p.add_argument("--speed", type=float, required=True, help="target speed, m/s")
     p.add_argument("--model", type=Path, default=None, help="the ONNX model (ablation, learned)")
-    p.add_argument("--track", choices=TRACK_CHOICES, default="backyard")
+    p.add_argument("--track", choices=TRACK_NAMES, default="backyard")
     p.add_argument("--seed", type=int, default=0, help="the experiment's seed")
     p.add_argument("--trial", type=int, default=0, help="which lap of the setting")
     p.add_argument("--json", action="store_true")
 
 
 def _run_lap(args: argparse.Namespace) -> int:
-    from automata.bench.experiment import CARROT_DISTANCE, lap_seed
-    from automata.bench.fast import LapSpec, run_lap
+    from automata.bench.fast.experiment import lap_seed
+    from automata.bench.fast.mode import LapSpec, run_lap
+    from automata.bench.worlds import CARROT_DISTANCE
     from automata.control.ikd import IkdError
 
     if args.mode != "baseline" and args.model is None:
@@ -600,8 +572,8 @@ def _configure_wire_lap(p: argparse.ArgumentParser) -> None:
 
 
 def _run_wire_lap(args: argparse.Namespace) -> int:
-    from automata.bench.experiment import CARROT_DISTANCE
-    from automata.bench.wire_lap import LiveViewing, run_wire_lap
+    from automata.bench.wire.lap import LiveViewing, run_wire_lap
+    from automata.bench.worlds import CARROT_DISTANCE
 
     model = args.model
     if model is None and args.mode == "learned":
@@ -669,14 +641,14 @@ def _run_wire_lap(args: argparse.Namespace) -> int:
 def _configure_wire_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--drive", choices=("random", "route"), default="route")
     p.add_argument("--minutes", type=float, default=10.0, help="wall time (default 10)")
-    p.add_argument("--track", choices=TRACK_CHOICES, default="backyard")
+    p.add_argument("--track", choices=TRACK_NAMES, default="backyard")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
 def _run_wire_collect(args: argparse.Namespace) -> int:
-    from automata.bench.experiment import CARROT_DISTANCE
-    from automata.bench.wire_collect import WireCollectError, run_wire_collect
+    from automata.bench.wire.collect import WireCollectError, run_wire_collect
+    from automata.bench.worlds import CARROT_DISTANCE
 
     if not args.minutes > 0:
         return _fail(
@@ -731,14 +703,9 @@ def _configure_faults(p: argparse.ArgumentParser) -> None:
 
 
 def _run_faults(args: argparse.Namespace) -> int:
-    from automata.bench.fault_matrix import (
-        FAULTS,
-        TARGET_SPEED,
-        MatrixSetup,
-        matrix_header,
-        run_matrix,
-    )
-    from automata.bench.fault_report import format_table, to_json
+    from automata.bench.faults.matrix import matrix_header, run_matrix
+    from automata.bench.faults.report import format_table, to_json
+    from automata.bench.faults.scenarios import FAULTS, TARGET_SPEED, MatrixSetup
 
     if args.only == ["list"]:
         for f in FAULTS:

@@ -35,7 +35,7 @@ heartbeat:
   port: 5006                # the bench usually passes an ephemeral port instead
 
 collect:
-  # The simulated tracks are 1.0 m corridors (automata/bench/track.py): the random driver's
+  # The simulated tracks are 1.0 m corridors (automata/bench/sim/track.py): the random driver's
   # fence hugs the route, with room for the car's half width to the walls.
   curvature_perturbation: 0.5  # 1/m, route drive: added to the planner's curvature, +-
   geofence_m: 0.3           # m from the route: 0.14 m of car and 0.06 m to spare to the walls

@@ -164,7 +164,8 @@ class FreePath:
             return out
         arc = flat // m
         pt = flat - arc * m
-        # The pairs in float32 (as fast again as float64, and to ~0.1 mm at a 1 km radius).
+        # The pairs in float32: as fast again as float64, and to a quarter millimetre on the
+        # straight arc's 1 km circle (one float32 step of its angle near pi, times the radius).
         r_t, sign_t, rfi2_t, rw2_t, wr_t, _, _ = self._arc32
         r = r_t[arc]
         x32 = px.astype(np.float32)

@@ -124,7 +124,7 @@ def _merge(runs: list[tuple[int, int]], gap: int, n: int, closed: bool) -> list[
 
 def _nearest_label(route: Route, start: float, end: float) -> str | None:
     """The route's turn label nearest the stretch [start, end] along the path, as the bench
-    blames a failure on the nearest label (``automata.bench.failures``)."""
+    blames a failure on the nearest label (``automata.bench.sim.failures``)."""
     length = route.length
     best: tuple[float, str] | None = None
     for turn in route.turns:

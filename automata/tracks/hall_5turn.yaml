@@ -1,6 +1,6 @@
 # The hall 5-turn track of the bench's harder unseen test (issue 12, part 5): this project's own
 # design. A sealed concrete floor (cement, as on the backyard's patio) with patches of wet tile
-# (automata/bench/terrain.py, HALL and MATERIALS["wet_tile"]) under T2 and T4: smooth, so the
+# (automata/bench/sim/terrain.py, HALL and MATERIALS["wet_tile"]) under T2 and T4: smooth, so the
 # IMU reads easy ground, but slippery, so the car turns much less than commanded there.
 # Coordinates in metres, map frame; same shape as backyard_8turn.yaml.
 # How it was designed: an L-shaped hall, counter-clockwise, so that it has both a right turn
@@ -12,7 +12,7 @@
 # at 1.8, 2.2 and 2.6 m/s and failed 3 of 10 at 3.0 m/s; with them (3 laps per speed) it
 # failed 1 of 15 turns at 1.6 m/s (T4), 3 at 1.8, 4 at 2.0, 6 at 2.2 and at 2.4 (T2 and T4 in
 # every lap), never T1, T3 or T5: the experiment drives 1.6-2.4 m/s (HALL_SPEEDS in
-# automata/bench/experiment.py). Legs stay more than a corridor width apart
+# automata/bench/fast/experiment.py). Legs stay more than a corridor width apart
 # (tests/bench/test_sim_track.py). Lap 22.7 m.
 name: hall_5turn
 source: "automata bench: designed for the unseen-terrain test (low vibration, poor grip)"

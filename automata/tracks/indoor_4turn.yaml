@@ -1,6 +1,6 @@
 # The indoor 4-turn track of the bench's unseen-terrain test (this project's own design, not
 # the paper's track, whose layout is not public). A smooth wooden floor: see
-# automata/bench/terrain.py (INDOOR). Coordinates in metres, map frame; same shape as
+# automata/bench/sim/terrain.py (INDOOR). Coordinates in metres, map frame; same shape as
 # backyard_8turn.yaml. Counter-clockwise: T1 is a 180-degree hairpin (nodes 2-5), T2 a gentle
 # S-bend on the back straight (nodes 6-7), T3 and T4 split the far end's 180 degrees
 # (nodes 8-9 and 10-0). Lap 22.3 m.

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from automata.bench.track import TRACKS_DIR, Track, load_track
+from automata.bench.sim.track import Track, load_track
+from automata.planning.route import TRACKS_DIR
 
 
 @pytest.fixture(scope="session")

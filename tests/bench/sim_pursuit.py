@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from automata.bench.car_model import CarState
-from automata.bench.failures import Failure
-from automata.bench.simulator import Simulator
+from automata.bench.sim.car_model import CarState
+from automata.bench.sim.failures import Failure
+from automata.bench.sim.simulator import Simulator
 from automata.messages import Command
 
 CONTROL_DT = 0.025  # 40 Hz, the runtime's control rate

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from automata import exit_codes
-from automata.bench.experiment import (
+from automata.bench.fast.experiment import (
     FALLBACK,
     HALL,
     ExperimentConfig,
@@ -295,7 +295,7 @@ def test_cli_lap_judges_a_model_against_the_baseline_on_the_same_lap(
 
 
 def test_model_comparison_sees_weights_not_dates(quick: ExperimentResult, tmp_path: Path) -> None:
-    from automata.bench.cli import _model_differences
+    from automata.learn.model_diff import model_differences as _model_differences
 
     learned, ablation = quick.models.learned, quick.models.ablation
     assert _model_differences(learned, learned) == []

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from automata.bench.fast import FailureRecord, LapResult
-from automata.bench.report import (
+from automata.bench.fast.mode import FailureRecord, LapResult
+from automata.bench.fast.report import (
     PAPER,
     format_markdown,
     format_text,

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from hokuyolx import HokuyoLX
 
-from automata.bench.devices.fake_hokuyo import VALID_INTENSITY, FakeHokuyo
+from automata.bench.wire.devices.fake_hokuyo import VALID_INTENSITY, FakeHokuyo
 from firmware_protocol import scip
 from firmware_protocol.scip import Reply, Scan
 

@@ -9,7 +9,7 @@ from collections.abc import AsyncIterator
 import numpy as np
 import pytest
 
-from automata.bench.devices.fake_hokuyo import BLIND_CODE, FakeHokuyo
+from automata.bench.wire.devices.fake_hokuyo import BLIND_CODE, FakeHokuyo
 from automata.drivers.hokuyo import ranges_to_m
 from firmware_protocol import scip
 

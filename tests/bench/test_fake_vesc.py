@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from automata.bench.devices.fake_vesc import (
+from automata.bench.wire.devices.fake_vesc import (
     RELEASED,
     FakeVesc,
     FirstOrderMotor,

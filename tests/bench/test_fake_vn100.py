@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from automata.bench.devices.fake_vn100 import FakeVn100, HeldReading
+from automata.bench.wire.devices.fake_vn100 import FakeVn100, HeldReading
 from firmware_protocol import vn100 as vn
 from firmware_protocol.vn100 import (
     AsciiOutput,

@@ -8,9 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from automata.bench.failures import nearest_turn_along
-from automata.bench.fast import (
-    TRACKS,
+from automata.bench.fast.mode import (
     FastModeError,
     LapResult,
     LapSpec,
@@ -19,10 +17,11 @@ from automata.bench.fast import (
     bench_config,
     lap_config,
     run_lap,
-    track_for,
 )
-from automata.bench.report import summarise
-from automata.bench.simulator import SimConfig
+from automata.bench.fast.report import summarise
+from automata.bench.sim.failures import nearest_turn_along
+from automata.bench.sim.simulator import SimConfig
+from automata.bench.worlds import WORLDS, track_for
 from automata.config import Config
 from automata.control.controller import Controller
 from automata.control.supervisor import Supervisor
@@ -66,7 +65,7 @@ def test_slow_baseline_lap_completes_cleanly() -> None:
     r = run_lap(_lap(1.6, seed=11))
     assert r.completed
     assert r.failures == ()
-    length = track_for(TRACKS["backyard"].route_file, 1.0).length
+    length = track_for(WORLDS["backyard"].route_file, 1.0).length
     # From rest, a lap at 1.6 m/s takes a little over length / 1.6 seconds.
     assert length / 1.6 < r.sim_seconds < 1.5 * length / 1.6
     assert 0.0 < r.cross_track_mean < 0.2
@@ -98,7 +97,7 @@ def test_failures_are_blamed_on_the_nearest_turn_and_reach_the_report(
     _, r = fast_lap
     assert r.failures, "2.5 m/s on the backyard must fail some turn"
     assert r.completed  # the car restarts after the turn and the lap goes on
-    track = track_for(TRACKS["backyard"].route_file, 1.0)
+    track = track_for(WORLDS["backyard"].route_file, 1.0)
     for f in r.failures:
         assert f.kind in ("collision", "stuck")
         assert 0.0 < f.t < r.sim_seconds
@@ -114,7 +113,7 @@ def test_failures_are_blamed_on_the_nearest_turn_and_reach_the_report(
 def test_indoor_lap_runs_on_its_own_route() -> None:
     r = run_lap(_lap(2.0, seed=5, track="indoor"))
     assert r.completed
-    track = track_for(TRACKS["indoor"].route_file, 1.0)
+    track = track_for(WORLDS["indoor"].route_file, 1.0)
     assert {f.turn for f in r.failures} <= {t.name for t in track.turns}
     assert float(np.nanmax(r.trace[:, 0])) > 8.0  # it drove to the hairpin at x ~ 9 m
 
@@ -142,5 +141,5 @@ def test_lap_drives_the_runtimes_controller_at_its_target_speed(
     # rather than ratchet up from the corrected command (which drove this lap at ~2.6 m/s).
     assert r.completed
     assert r.failures == ()
-    length = track_for(TRACKS["backyard"].route_file, 1.0).length
+    length = track_for(WORLDS["backyard"].route_file, 1.0).length
     assert r.sim_seconds > 0.95 * length / 1.6

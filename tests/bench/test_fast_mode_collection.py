@@ -9,8 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from automata.bench.experiment import CARROT_DISTANCE
-from automata.bench.fast import CollectionResult, bench_config, collection_config, run_collection
+from automata.bench.fast.mode import (
+    CollectionResult,
+    bench_config,
+    collection_config,
+    run_collection,
+)
+from automata.bench.worlds import CARROT_DISTANCE
 from automata.cli import main
 from automata.learn.dataset import build_dataset
 from automata.record import schema
@@ -132,7 +137,7 @@ def test_the_wall_free_field_still_collects_without_a_route() -> None:
 
 
 def test_the_experiment_collects_between_the_backyards_walls_unless_told() -> None:
-    from automata.bench.experiment import ExperimentConfig
+    from automata.bench.fast.experiment import ExperimentConfig
 
     default = ExperimentConfig()
     assert (default.collect_track, default.collect_drive) == ("backyard", "random")
@@ -155,18 +160,11 @@ def test_cli_route_collection_on_the_hall_touches_no_wall(
     assert figures["samples"] > 0  # a training set (the dataset drops the standing starts)
 
 
-def test_the_cli_offers_every_bench_track() -> None:
-    from automata.bench.cli import TRACK_CHOICES
-    from automata.bench.fast import TRACKS
-
-    assert tuple(TRACKS) == TRACK_CHOICES
-
-
 def test_the_experiment_collection_draws_its_speeds_from_collect_speed_min(
     tmp_path: Path,
 ) -> None:
     from automata.bench.cli import _collect_where, configure
-    from automata.bench.experiment import ExperimentConfig, collect
+    from automata.bench.fast.experiment import ExperimentConfig, collect
 
     cfg = ExperimentConfig(collect_minutes=0.4, collect_sessions=1, collect_speed_min=1.5)
     (r,) = collect(cfg, tmp_path)

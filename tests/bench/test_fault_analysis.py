@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from automata.bench.fault_analysis import (
+from automata.bench.faults.analysis import (
     STANDSTILL_SPEED,
     Expect,
     FaultRow,
@@ -16,9 +16,9 @@ from automata.bench.fault_analysis import (
     analyse,
     no_data,
 )
-from automata.bench.fault_report import format_table, to_json
-from automata.bench.sim_world import SimSample
-from automata.bench.wire import WireCommand
+from automata.bench.faults.report import format_table, to_json
+from automata.bench.wire.bench import WireCommand
+from automata.bench.wire.sim_world import SimSample
 
 MS = 1_000_000
 T0 = 10_000 * MS  # the fault, host ns

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import pytest
 
-from automata.bench.fault_matrix import (
-    FAULTS,
+from automata.bench.faults.matrix import TRACK_FILE, position_start
+from automata.bench.faults.scenarios import FAULTS, Follow
+from automata.bench.sim.track import (
     STRAIGHT_CURVATURE,
-    TRACK_FILE,
     TURN_CURVATURE,
-    position_start,
     positions,
     smoothed_curvature,
 )
@@ -40,3 +39,19 @@ def test_on_the_backyard_the_points_are_a_straight_and_a_turn() -> None:
 def test_every_fault_has_a_distinct_name() -> None:
     names = [f.name for f in FAULTS]
     assert len(set(names)) == len(names) == 14
+
+
+def test_each_fault_declares_the_flow_its_kind_needs() -> None:
+    flows = {f.name: f.follow for f in FAULTS}
+    assert flows["sigkill"] is flows["sigkill_default"] is Follow.RESTART
+    assert flows["vesc_unplug"] is Follow.SILENT
+    assert flows["model_nan"] is Follow.WATCH
+    assert flows["model_garbage_restart"] is Follow.REFUSE
+    rest = {n for n, f in flows.items() if f is Follow.STOP}
+    assert rest == set(flows) - {
+        "sigkill",
+        "sigkill_default",
+        "vesc_unplug",
+        "model_nan",
+        "model_garbage_restart",
+    }

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from automata.bench.fault_analysis import Verdict
-from automata.bench.fault_matrix import FAULTS, TRACK_FILE, MatrixSetup, positions, run_fault
-from automata.bench.track import load_track
+from automata.bench.faults.analysis import Verdict
+from automata.bench.faults.matrix import TRACK_FILE, run_fault
+from automata.bench.faults.scenarios import FAULTS, MatrixSetup
+from automata.bench.sim.track import load_track, positions
 from automata.planning.route import load_route
 
 pytestmark = pytest.mark.system

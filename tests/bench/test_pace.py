@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from automata.bench.experiment import CARROT_DISTANCE, lap_seed
-from automata.bench.fast import LapSpec, run_lap
-from automata.bench.pace import baseline_at, equal_pace
+from automata.bench.fast.experiment import CARROT_DISTANCE, lap_seed
+from automata.bench.fast.mode import LapSpec, run_lap
+from automata.bench.fast.pace import baseline_at, equal_pace
 
 
 def test_the_baseline_is_interpolated_to_the_controllers_lap_times() -> None:
@@ -77,7 +77,7 @@ def test_a_lap_reports_its_pace_without_the_restarts_jumps() -> None:
 
 
 def test_the_wire_laps_ground_speed_is_a_mean_over_time_not_over_samples() -> None:
-    from automata.bench.wire_lap import time_mean
+    from automata.bench.wire.lap import time_mean
 
     # 1 m/s for 9 s, then a burst of samples at 3 m/s within the last second.
     samples = [(0.0, 1.0), (9.0, 1.0), (9.5, 3.0), (9.6, 3.0), (9.7, 3.0), (10.0, 3.0)]

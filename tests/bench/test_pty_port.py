@@ -4,7 +4,7 @@ import asyncio
 
 import pytest
 
-from automata.bench.devices.pty_port import PtyPort
+from automata.bench.wire.devices.pty_port import PtyPort
 from automata.drivers.errors import LinkLost
 from automata.drivers.serial_link import SerialLink
 

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from automata.bench.car_model import CarParams, CarState, advance
-from automata.bench.simulator import Simulator
-from automata.bench.terrain import MATERIALS, Ground, Terrain, TerrainLayout
+from automata.bench.sim.car_model import CarParams, CarState, advance
+from automata.bench.sim.simulator import Simulator
+from automata.bench.sim.terrain import MATERIALS, Ground, Terrain, TerrainLayout
 from automata.messages import STOP, Command
 
 H = 0.005  # the simulator's physics step

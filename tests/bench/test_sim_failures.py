@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from automata.bench.failures import (
+from automata.bench.sim.failures import (
     Failure,
     Footprint,
     StuckDetector,
@@ -14,9 +14,9 @@ from automata.bench.failures import (
     restart_after,
     touches_wall,
 )
-from automata.bench.simulator import SimConfig, Simulator
-from automata.bench.terrain import backyard
-from automata.bench.track import Track
+from automata.bench.sim.simulator import SimConfig, Simulator
+from automata.bench.sim.terrain import backyard
+from automata.bench.sim.track import Track
 from automata.messages import Command
 
 FP = Footprint()  # 0.535 x 0.281, rear axle 0.1055 from the rear bumper

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from automata.bench.car_model import CarState
-from automata.bench.imu_synth import ImuParams, ImuSynth
-from automata.bench.simulator import Simulator
-from automata.bench.terrain import MATERIALS, Ground, Terrain, TerrainLayout, backyard
+from automata.bench.sim.car_model import CarState
+from automata.bench.sim.imu_synth import ImuParams, ImuSynth
+from automata.bench.sim.simulator import Simulator
+from automata.bench.sim.terrain import MATERIALS, Ground, Terrain, TerrainLayout, backyard
 from automata.messages import STOP, Command
 
 H_NS = 5_000_000

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from automata.bench.lidar_sim import BEAM_ANGLES, N_BEAMS, LidarSim
-from automata.bench.simulator import Simulator
-from automata.bench.terrain import indoor
-from automata.bench.track import Track
+from automata.bench.sim.lidar_sim import BEAM_ANGLES, N_BEAMS, LidarSim
+from automata.bench.sim.simulator import Simulator
+from automata.bench.sim.terrain import indoor
+from automata.bench.sim.track import Track
 from automata.messages import STOP
 
 

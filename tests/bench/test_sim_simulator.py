@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from sim_pursuit import drive
 
-from automata.bench.car_model import CarState
-from automata.bench.simulator import SimConfig, Simulator, SimulatorError
-from automata.bench.terrain import backyard, indoor
-from automata.bench.track import Track
+from automata.bench.sim.car_model import CarState
+from automata.bench.sim.simulator import SimConfig, Simulator, SimulatorError
+from automata.bench.sim.terrain import backyard, indoor
+from automata.bench.sim.track import Track
 from automata.config import CarConfig
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from automata.bench.terrain import (
+from automata.bench.sim.terrain import (
     BACKYARD,
     HALL,
     MATERIALS,
@@ -15,7 +15,7 @@ from automata.bench.terrain import (
     hall,
     indoor,
 )
-from automata.bench.track import Track
+from automata.bench.sim.track import Track
 
 TRAINING = {p.material for p in BACKYARD.patches} | {BACKYARD.background}  # what it learns on
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from automata.bench.lidar_sim import LidarSim
-from automata.bench.track import CORRIDOR_WIDTH, Track, TrackError, load_track, track_from_dict
+from automata.bench.sim.lidar_sim import LidarSim
+from automata.bench.sim.track import CORRIDOR_WIDTH, Track, TrackError, load_track, track_from_dict
 
 
 def test_backyard_is_the_papers_lap(backyard_track: Track) -> None:

@@ -1,16 +1,16 @@
 """The corridor width makes the backyard drivable slowly and its sharp turns hard when fast.
 
 An ideal-kinematics pure-pursuit driver (tests/bench/sim_pursuit.py) on the backyard terrain:
-the numbers behind ``automata.bench.track.CORRIDOR_WIDTH`` (its docstring has the full sweep).
+the numbers behind ``automata.bench.sim.track.CORRIDOR_WIDTH`` (its docstring has the full sweep).
 """
 
 from __future__ import annotations
 
 from sim_pursuit import drive
 
-from automata.bench.simulator import SimConfig, Simulator
-from automata.bench.terrain import backyard, indoor
-from automata.bench.track import Track
+from automata.bench.sim.simulator import SimConfig, Simulator
+from automata.bench.sim.terrain import backyard, indoor
+from automata.bench.sim.track import Track
 
 SHARP = {"T4", "T5", "T6", "T7"}
 FAST = SimConfig(imu=False)  # nothing reads the IMU here

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from automata.bench.lidar_sim import BEAM_ANGLES, LidarSim
+from automata.bench.sim.lidar_sim import BEAM_ANGLES, LidarSim
 from automata.control.step import StepInputs, StepResult
 from automata.messages import ImuSample, Odometry, Pose, Scan
 

@@ -20,7 +20,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from automata.bench.lidar_sim import BEAM_ANGLES, MAX_RANGE, LidarSim
+from automata.bench.sim.lidar_sim import BEAM_ANGLES, MAX_RANGE, LidarSim
 from automata.config import CarConfig, Config, load, shipped
 from automata.control.controller import Controller
 from automata.control.ikd import IkdPolicy, PolicyOutput

@@ -16,8 +16,8 @@ import pytest
 from collect_world import PERIOD_NS, START_NS, IdealCar, World
 
 from automata import config
-from automata.bench.failures import Footprint, touches_wall
-from automata.bench.track import TRACKS_DIR, load_track
+from automata.bench.sim.failures import Footprint, touches_wall
+from automata.bench.sim.track import load_track
 from automata.config import Config
 from automata.control.collect_status import CollectEvent
 from automata.control.route_collector import RouteCollector
@@ -25,7 +25,7 @@ from automata.control.step import StepInputs
 from automata.control.supervisor import Input, Supervisor, SupervisorInputs, monitored_inputs
 from automata.control.teleop import CollectStep
 from automata.planning.arc_clearance import ArcClearance
-from automata.planning.route import Route, load_route
+from automata.planning.route import TRACKS_DIR, Route, load_route
 
 BACKYARD = TRACKS_DIR / "backyard_8turn.yaml"
 TRACK = load_track(BACKYARD)

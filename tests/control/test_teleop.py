@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from automata.bench.lidar_sim import BEAM_ANGLES
+from automata.bench.sim.lidar_sim import BEAM_ANGLES
 from automata.config import CollectConfig, JoystickConfig, load, shipped
 from automata.control.random_collector import RandomDriver
 from automata.control.step import StepInputs

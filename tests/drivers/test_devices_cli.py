@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from automata import cli, config
-from automata.bench.kinematic_world import KinematicWorld
-from automata.bench.wire import Wire, WireThread
+from automata.bench.wire.bench import Wire, WireThread
+from automata.bench.wire.kinematic_world import KinematicWorld
 from automata.drivers import devices_cli
 
 # Long enough for the IMU's configuration handshake and a few scans; the default (3 s) also

@@ -6,7 +6,7 @@ import asyncio
 import contextlib
 from collections.abc import Callable
 
-from automata.bench.devices.fake_heartbeat import FakeHeartbeat
+from automata.bench.wire.devices.fake_heartbeat import FakeHeartbeat
 from automata.bridges import heartbeat as bridge
 from automata.config import HeartbeatConfig
 from automata.drivers.heartbeat import HeartbeatDriver

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from automata.bench.devices.fake_hokuyo import Busy, FakeHokuyo
+from automata.bench.wire.devices.fake_hokuyo import Busy, FakeHokuyo
 from automata.config import LidarConfig
 from automata.drivers.hokuyo import BUSY_HINT, UDP_PARAMS, HokuyoDriver
 from automata.drivers.reconnect import Backoff

@@ -5,7 +5,7 @@ import contextlib
 
 import pytest
 
-from automata.bench.devices.fake_joystick import FakeJoystick
+from automata.bench.wire.devices.fake_joystick import FakeJoystick
 from automata.config import JoystickConfig
 from automata.drivers.joystick import (
     EVENT,

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from automata.bench.devices.pose_publisher import PosePublisher
+from automata.bench.wire.devices.pose_publisher import PosePublisher
 from automata.config import CarConfig, LocalizationConfig, SupervisorConfig
 from automata.control.supervisor import Reason, Supervisor, SupervisorInputs
 from automata.drivers.localization import LocalizationDriver

@@ -14,7 +14,7 @@ from collections.abc import AsyncIterator, Callable
 import pytest
 
 from automata.ackermann import Ackermann
-from automata.bench.devices.fake_vesc import (
+from automata.bench.wire.devices.fake_vesc import (
     RELEASED,
     FakeVesc,
     MotorCommand,

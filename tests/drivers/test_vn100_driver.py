@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from automata.bench.devices.fake_vn100 import FakeVn100, HeldReading
+from automata.bench.wire.devices.fake_vn100 import FakeVn100, HeldReading
 from automata.config import ImuConfig
 from automata.drivers.session_loop import emit
 from automata.drivers.vn100 import Vn100Driver

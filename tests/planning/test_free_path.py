@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from automata.planning.free_path import Footprint, FreePath
+from automata.planning.free_path import _MIN_ABS_CURVATURE, Footprint, FreePath
 
 BODY = Footprint.of_car(0.535, 0.281, 0.1055, 0.0)
 ENVELOPE = Footprint.of_car(0.535, 0.281, 0.1055, 0.05)
@@ -55,7 +55,11 @@ def test_closed_form_matches_sweeping_the_footprint(seed: int) -> None:
 def test_point_straight_ahead_is_hit_by_the_front_bumper() -> None:
     fp = FreePath([0.0], body=BODY, envelope=ENVELOPE, horizon=HORIZON)
     got = fp.compute(np.array([1.5]), np.array([0.0]))
-    assert got[0] == pytest.approx(1.5 - ENVELOPE.front, abs=1e-4)  # float32 pairs: 0.1 mm
+    # Float32 pairs: the straight arc is a 1 km circle (_MIN_ABS_CURVATURE), and its angle is
+    # pi plus an atan2 near -pi, so one float32 step at pi (2.4e-7 rad) is 0.24 mm along it;
+    # numpy's float32 atan2 rounds its last bit differently on different CPUs.
+    one_step = float(np.spacing(np.float32(math.pi))) / _MIN_ABS_CURVATURE
+    assert got[0] == pytest.approx(1.5 - ENVELOPE.front, abs=2 * one_step)
 
 
 def test_point_beside_the_car_is_hit_by_the_inner_side_of_a_turn_towards_it() -> None:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from automata.bench.lidar_sim import BEAM_ANGLES
+from automata.bench.sim.lidar_sim import BEAM_ANGLES
 from automata.messages import ImuSample, Pose, Scan
 from automata.record.reader import RecordingReader, read_info
 from automata.record.schema import CHANNELS, DATA_TOPICS

@@ -1,7 +1,7 @@
 """Recordings for the replay tests, made in-process as `automata run` makes them.
 
 ``record_drive`` drives the bench's simulator with the runtime's ``Controller`` on fast mode's
-schedule (automata.bench.fast) and records as the runtime does: every sample when it is
+schedule (automata.bench.fast.mode) and records as the runtime does: every sample when it is
 delivered (the recorder is a listener of each device topic), then each step's records right
 after the step (``record_step``). With ``late_imu`` the newest two IMU samples of each control
 instant are delivered after the step, stamped before it, as the VN-100 driver back-dates
@@ -17,8 +17,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from automata import config as config_mod
-from automata.bench.fast import TRACKS, Schedule, bench_config, route_for, terrain_for, track_for
-from automata.bench.simulator import SimConfig, Simulator
+from automata.bench.fast.mode import Schedule, bench_config
+from automata.bench.sim.simulator import SimConfig, Simulator
+from automata.bench.worlds import WORLDS, route_for, terrain_for, track_for
 from automata.config import Config
 from automata.control.controller import Controller
 from automata.control.step import StepInputs
@@ -40,7 +41,7 @@ def drive_config(mode: str = "learned", model: Path | None = LEARNED) -> Config:
     return replace(
         cfg,
         controller=replace(cfg.controller, mode=mode, model=model, target_speed=2.0),
-        route=replace(cfg.route, file=TRACKS["backyard"].route_file),
+        route=replace(cfg.route, file=WORLDS["backyard"].route_file),
     )
 
 
@@ -55,7 +56,7 @@ def record_drive(
     rotate_seconds: float = 600.0,
 ) -> list[Path]:
     cfg = cfg or drive_config()
-    setup = TRACKS["backyard"]
+    setup = WORLDS["backyard"]
     sim_cfg = SimConfig()
     sim = Simulator(
         track_for(setup.route_file, 1.0),

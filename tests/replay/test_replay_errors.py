@@ -11,7 +11,7 @@ from recorded_drive import LEARNED, drive_config, record_drive, rewrite
 
 from automata import exit_codes
 from automata import model_contract as mi
-from automata.bench.fast import run_collection
+from automata.bench.fast.mode import run_collection
 from automata.cli import main
 from automata.config import ROUTE_REQUIRED
 from automata.record import schema

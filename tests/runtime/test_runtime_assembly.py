@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from automata.bench.lidar_sim import BEAM_ANGLES
+from automata.bench.sim.lidar_sim import BEAM_ANGLES
 from automata.config import Config, ConfigError, load, shipped
 from automata.control.controller import Controller
 from automata.control.step import StepInputs

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from automata.bench.devices.fake_hokuyo import FakeHokuyo
+from automata.bench.wire.devices.fake_hokuyo import FakeHokuyo
 from automata.bridges.udp_scan import ScanReceiver
 from automata.config import Config, LidarConfig, load, shipped
 from automata.messages import Scan

@@ -20,7 +20,7 @@ from wire_scenarios import (
     states_since,
 )
 
-from automata.bench.wire import READY_LINE
+from automata.bench.wire.bench import READY_LINE
 from automata.messages import Command, ImuSample, Odometry
 from automata.record import schema
 from automata.record.reader import read_records

@@ -29,7 +29,7 @@ from wire_scenarios import (
     stopped,
 )
 
-from automata.bench.wire import READY_LINE
+from automata.bench.wire.bench import READY_LINE
 
 pytestmark = pytest.mark.system
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from wire_scenarios import CRUISE_SPEED, EVENT_TIMEOUT_S, READY_TIMEOUT_S, car, stop_deadline
 
-from automata.bench.wire import READY_LINE
+from automata.bench.wire.bench import READY_LINE
 
 pytestmark = pytest.mark.system
 

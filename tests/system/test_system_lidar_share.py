@@ -23,7 +23,7 @@ from wire_scenarios import (
     stop_deadline,
 )
 
-from automata.bench.wire import READY_LINE, free_udp_port
+from automata.bench.wire.bench import READY_LINE, free_udp_port
 from automata.bridges.scan_relay import to_laser_scan
 from automata.bridges.udp_scan import ScanReceiver, fill_message
 from automata.bridges.urg_udp import ScanForwarder

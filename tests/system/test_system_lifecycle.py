@@ -24,7 +24,7 @@ from wire_scenarios import (
     stopped,
 )
 
-from automata.bench.wire import READY_LINE
+from automata.bench.wire.bench import READY_LINE
 from automata.runtime import SHUTDOWN_RAMP_TIMEOUT_S
 
 pytestmark = pytest.mark.system

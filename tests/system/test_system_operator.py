@@ -21,9 +21,9 @@ from wire_scenarios import (
     stopped,
 )
 
-from automata.bench.devices.fake_heartbeat import FakeHeartbeat
-from automata.bench.devices.fake_joystick import FakeJoystick
-from automata.bench.wire import READY_LINE
+from automata.bench.wire.bench import READY_LINE
+from automata.bench.wire.devices.fake_heartbeat import FakeHeartbeat
+from automata.bench.wire.devices.fake_joystick import FakeJoystick
 
 pytestmark = pytest.mark.system
 

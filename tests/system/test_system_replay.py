@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from wire_scenarios import READY_TIMEOUT_S, car
 
-from automata.bench.wire import READY_LINE
+from automata.bench.wire.bench import READY_LINE
 from automata.cli import main
 from automata.record import schema
 from automata.replay.replayer import replay

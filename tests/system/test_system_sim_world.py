@@ -9,12 +9,13 @@ import pytest
 from wire_scenarios import BENCH, EVENT_TIMEOUT_S, READY_TIMEOUT_S
 
 from automata.ackermann import Ackermann
-from automata.bench.devices.fake_vesc import RELEASED, MotorCommand
-from automata.bench.sim_world import SimWorld
-from automata.bench.simulator import Simulator
-from automata.bench.terrain import backyard
-from automata.bench.track import TRACKS_DIR, load_track
-from automata.bench.wire import READY_LINE, RuntimeProcess, Wire, WireThread
+from automata.bench.sim.simulator import Simulator
+from automata.bench.sim.terrain import backyard
+from automata.bench.sim.track import load_track
+from automata.bench.wire.bench import READY_LINE, RuntimeProcess, Wire, WireThread
+from automata.bench.wire.devices.fake_vesc import RELEASED, MotorCommand
+from automata.bench.wire.sim_world import SimWorld
+from automata.planning.route import TRACKS_DIR
 
 pytestmark = pytest.mark.system
 

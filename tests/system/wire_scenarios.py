@@ -1,6 +1,6 @@
 """What the system tests share: the bench config, a car on the route, and the deadlines.
 
-The mocked car is the wire harness (automata.bench.wire) with the kinematic world closing
+The mocked car is the wire harness (automata.bench.wire.bench) with the kinematic world closing
 the loop: the world moves exactly as the commands on the VESC wire say, so its trajectory is
 the wire's commands integrated, and "the commands follow the route" is checked on it.
 """
@@ -12,9 +12,9 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 from automata import config
-from automata.bench.kinematic_world import KinematicState, KinematicWorld
-from automata.bench.wire import RuntimeProcess, Wire, WireThread
-from automata.bench.wire_car import EVENT_TIMEOUT_S, Car, finite, stopped
+from automata.bench.wire.bench import RuntimeProcess, Wire, WireThread
+from automata.bench.wire.car import EVENT_TIMEOUT_S, Car, finite, stopped
+from automata.bench.wire.kinematic_world import KinematicState, KinematicWorld
 
 # Re-exported for the system tests, which import them from here.
 __all__ = [

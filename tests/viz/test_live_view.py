@@ -21,7 +21,7 @@ import pytest
 from foxglove_client import FoxgloveClient, Received
 from mcap.reader import make_reader
 
-from automata.bench.lidar_sim import BEAM_ANGLES
+from automata.bench.sim.lidar_sim import BEAM_ANGLES
 from automata.config import Config, VizConfig, load, shipped
 from automata.control.step import StepInputs
 from automata.messages import ImuSample, JoystickState, Odometry, Pose, Scan

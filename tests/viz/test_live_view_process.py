@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from foxglove_client import FoxgloveClient
 
-from automata.bench.wire import READY_LINE, RuntimeProcess
-from automata.bench.wire_lap import VIZ_LINE
+from automata.bench.wire.bench import READY_LINE, RuntimeProcess
+from automata.bench.wire.lap import VIZ_LINE
 from automata.record import schema
 from automata.viz.live import CHANNELS
 

@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from typing import Any
 
-from automata.bench.fault_analysis import DECEL_MARGIN_S, ZERO_MARGIN_S, FaultRow, Verdict
+from automata.bench.faults.analysis import DECEL_MARGIN_S, ZERO_MARGIN_S, FaultRow, Verdict
 
 __all__ = ["GOALS", "format_table", "to_json"]
 

@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from automata.bench.terrain import Ground
+from automata.bench.sim.terrain import Ground
 from automata.config import CarConfig
 
 GRAVITY = 9.81

@@ -41,6 +41,8 @@ import numpy as np
 import numpy.typing as npt
 import yaml
 
+from automata.planning.route import Route
+
 CORRIDOR_WIDTH = 1.0
 """Wall to wall, m. Why this value: see the module docstring."""
 
@@ -57,8 +59,6 @@ _REFINE_ROUNDS = 4
 _MIN_LEG_M = 1e-6  # two lap entries at one place: the leg has no direction
 _GRID_CELL_M = 0.25  # cell of the lookup grid of walls near a point (collision checks)
 
-TRACKS_DIR = Path(__file__).resolve().parent.parent / "tracks"
-"""The tracks shipped with the package (``automata/tracks/*.yaml``)."""
 
 FloatArray = npt.NDArray[np.float64]
 Wall = tuple[float, float, float, float]
@@ -507,3 +507,76 @@ def _wall_grid(
     rows = _as_tuples(walls)
     cells = tuple(tuple(rows[k] for k in np.flatnonzero(row)) for row in near)
     return origin, (nx, ny), cells
+
+
+# --- points of the route ---------------------------------------------------------------
+
+# Where the faults go, from the route's geometry (``positions``): its curvature smoothed over
+# the 0.5 m a car cuts corners by (the track's own SMOOTHING), a straight where it stays
+# under STRAIGHT_CURVATURE, a turn where it exceeds TURN_CURVATURE.
+CURVATURE_STEP_M = 0.05
+CURVATURE_SMOOTHING_M = 0.5
+STRAIGHT_CURVATURE = 0.15  # 1/m: a radius over 6.7 m, straight for a 1/10 car
+TURN_CURVATURE = 0.5  # 1/m: a radius under 2 m
+
+
+@dataclass(frozen=True, slots=True)
+class Position:
+    """Where a fault is injected: ``s`` m along the route's path."""
+
+    name: str
+    s: float
+
+
+def positions(route: Route) -> tuple[Position, Position]:
+    """The middle of the route's longest straight and the sharpest point of the next turn."""
+    kappa = smoothed_curvature(route)
+    n = kappa.size
+    straight = np.abs(kappa) < STRAIGHT_CURVATURE
+    if straight.all() or not straight.any():
+        raise ValueError(f"route {route.name!r} has no straight between turns")
+    # Runs of straight samples around the closed path, starting just after a turn.
+    first_turn = int(np.argmin(straight))
+    order = (np.arange(n) + first_turn) % n
+    best_start, best_len, run_start, run_len = 0, 0, 0, 0
+    for k, i in enumerate(order):
+        if straight[i]:
+            if run_len == 0:
+                run_start = k
+            run_len += 1
+            if run_len > best_len:
+                best_start, best_len = run_start, run_len
+        else:
+            run_len = 0
+    mid = order[(best_start + best_len // 2) % n]
+    end = best_start + best_len
+    # The turn that ends the straight: from its end to where the curvature falls back.
+    sharp = np.abs(kappa[order]) >= TURN_CURVATURE
+    if not sharp.any():
+        raise ValueError(f"route {route.name!r} has no turn sharper than {TURN_CURVATURE} 1/m")
+    k = end
+    while not sharp[k % n]:
+        k += 1
+    peak = k
+    while sharp[k % n] and k < end + n:
+        if abs(kappa[order[k % n]]) > abs(kappa[order[peak % n]]):
+            peak = k
+        k += 1
+    return (
+        Position("straight", float(mid) * CURVATURE_STEP_M),
+        Position("turn", float(order[peak % n]) * CURVATURE_STEP_M),
+    )
+
+
+def smoothed_curvature(route: Route) -> np.ndarray:
+    """1/m every CURVATURE_STEP_M along the closed route, smoothed (Gaussian, circular)."""
+    n = int(route.length / CURVATURE_STEP_M)
+    s = np.arange(n) * CURVATURE_STEP_M
+    heading = np.array([route.point_at(float(x)).heading for x in s])
+    turn = np.angle(np.exp(1j * (np.roll(heading, -1) - heading)))  # wrapped to (-pi, pi]
+    sigma = CURVATURE_SMOOTHING_M / CURVATURE_STEP_M
+    offsets = np.arange(n) - n // 2
+    kernel = np.exp(-0.5 * (offsets / sigma) ** 2)
+    kernel = np.roll(kernel / kernel.sum(), -(n // 2))
+    smoothed = np.real(np.fft.ifft(np.fft.fft(turn) * np.fft.fft(kernel)))
+    return smoothed / CURVATURE_STEP_M

@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final, Literal, Protocol
 
-from automata.bench.devices.pty_port import PtyPort
+from automata.bench.wire.devices.pty_port import PtyPort
 from automata.messages import Odometry
 from firmware_protocol import vesc
 from firmware_protocol.errors import EncodeError

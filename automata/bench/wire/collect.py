@@ -16,12 +16,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
-from automata.bench.fast import COLLECT_STUCK_S, TRACKS, CollectDrive, TrackName, track_for
-from automata.bench.sim_world import SimWorld
-from automata.bench.simulator import SimConfig, Simulator
-from automata.bench.terrain import Terrain
-from automata.bench.track import CORRIDOR_WIDTH
-from automata.bench.wire import START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.sim.failures import COLLECT_STUCK_S
+from automata.bench.sim.simulator import SimConfig, Simulator
+from automata.bench.sim.terrain import Terrain
+from automata.bench.sim.track import CORRIDOR_WIDTH
+from automata.bench.wire.bench import START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.wire.sim_world import SimWorld
+from automata.bench.worlds import WORLDS, CollectDrive, TrackName, track_for
 from automata.config import load, shipped
 
 
@@ -68,7 +69,7 @@ def run_wire_collect(
 ) -> WireCollectReport:
     """Collect for ``minutes`` of wall time with the real process; what the car hit."""
     cfg = load(shipped("bench"))
-    setup = TRACKS[track]
+    setup = WORLDS[track]
     walls = track_for(setup.route_file, CORRIDOR_WIDTH)
     terrain = Terrain.generate(setup.layout, seed, 0)
     # Collecting, the car stands still on purpose (a drawn speed near 0, a blocked arc):

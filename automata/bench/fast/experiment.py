@@ -26,7 +26,8 @@
    (``report``), and the figures (``plots``), written under the output directory.
 
 The planner's carrot distance and the corridor width are the experiment's difficulty knobs;
-how they were chosen is in ``CARROT_DISTANCE``'s comment and ``automata.bench.track``.
+how they were chosen is in ``automata.bench.worlds.CARROT_DISTANCE``'s comment and
+``automata.bench.sim.track``.
 """
 
 from __future__ import annotations
@@ -46,10 +47,10 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from automata.bench import fast
-from automata.bench import seeds as seeds_mod
-from automata.bench.fast import CollectDrive, CollectionResult, LapResult, LapSpec, TrackName
-from automata.bench.report import (
+from automata.bench.fast import mode as fast
+from automata.bench.fast import seeds as seeds_mod
+from automata.bench.fast.mode import CollectionResult, LapResult, LapSpec
+from automata.bench.fast.report import (
     TrackSummary,
     format_markdown,
     format_text,
@@ -58,30 +59,29 @@ from automata.bench.report import (
     summarise,
     to_json,
 )
-from automata.bench.track import CORRIDOR_WIDTH
+from automata.bench.sim.track import CORRIDOR_WIDTH
+from automata.bench.worlds import (
+    CARROT_DISTANCE,
+    HALL_TRACK,
+    WORLDS,
+    CollectDrive,
+    TrackName,
+    track_for,
+)
 from automata.config import Config
 from automata.control.ikd import Mode
 from automata.model_contract import ModelKind
 
-# The planner's carrot, m ahead on the path. The config's default (1.0 m) makes the sampled-arc
-# baseline turn in too late for the backyard's double corners even on ideal ground (no
-# understeer, no slip, no drag): it failed T2, T4 and T6 in every lap from 2.0 m/s. With 1.3 m
-# the same ideal-ground laps were clean up to 2.0 m/s and failed only T4 (3 of 3 laps) at
-# 2.3 m/s and T2-T4 at 2.5 m/s, so on the real terrain the failures come from the terrain, not
-# from the planner's geometry, which no inverse kinodynamic model could fix.
-CARROT_DISTANCE: Final = 1.3
 # The backyard models' files: Models.in_dir names a track's models <track>_<kind>.onnx.
 LEARNED_FILE: Final = "backyard_learned.onnx"
 ABLATION_FILE: Final = "backyard_ablation.onnx"
-HALL: Final = "hall"
-"""The harder unseen track's name (fast.TRACKS): the prefix of its own model and controllers."""
+HALL: Final = HALL_TRACK
 # The hall's speeds: its baseline (10 laps per speed, seed 0) failed 2 of 50 turns at 1.6 m/s,
 # 13 at 1.8, 16 at 2.0 and 20 at 2.2 and 2.4 (T2 and T4, the wet-tile turns, in every lap;
 # T1, T3, T5 never), so 1.6-2.4 m/s spans nearly clean to saturated, and the top speeds are
 # where the learned models fail (the backyard's 2 and 6 turns at 2.2 and 2.4 m/s, none below);
 # 0.2 m/s apart, five speeds like the paper's unseen test.
 HALL_SPEEDS: Final = (1.6, 1.8, 2.0, 2.2, 2.4)
-_TRACK_IDS: Final = {"backyard": 1, "indoor": 2, "hall": 3}
 FALLBACK: Final = "learned_fallback"
 """The controller of the backyard's ensemble (``<track>_learned_ensemble.onnx``): the learned
 mode, whose policy blends towards the baseline as the members disagree or the IMU leaves the
@@ -148,7 +148,7 @@ class ExperimentConfig:
     ensemble: int = 5
     # Training seeds of the learned model (``seed``, ``seed`` + 1, ...): with more than one,
     # each is trained, the one with the fewest failed turns at equal pace on a held-out drive
-    # is kept (automata.bench.seeds), and every learned row of the backyard model shows the
+    # is kept (automata.bench.fast.seeds), and every learned row of the backyard model shows the
     # spread over the seeds. The training's luck alone moves a model's failures by up to 2x.
     train_seeds: int = 5
     held_out_speeds: tuple[float, ...] = seeds_mod.HELD_OUT_SPEEDS
@@ -268,7 +268,7 @@ class ExperimentResult:
 
 def lap_seed(seed: int, track: str, speed: float, trial: int) -> int:
     """The noise seed of lap ``trial`` of a setting: the same for every controller."""
-    ss = np.random.SeedSequence([seed, _TRACK_IDS[track], round(speed * 100), trial])
+    ss = np.random.SeedSequence([seed, WORLDS[track].seed_id, round(speed * 100), trial])
     return int(ss.generate_state(1)[0])
 
 
@@ -276,7 +276,7 @@ def collection_seed(seed: int, session: int, track: str | None = None) -> int:
     """A collection session's seed; the backyard's (``track`` None) as the shipped models had."""
     tags = [seed, _COLLECT_SEED_TAG, session]
     if track is not None:
-        tags.append(_TRACK_IDS[track])
+        tags.append(WORLDS[track].seed_id)
     ss = np.random.SeedSequence(tags)
     return int(ss.generate_state(1)[0])
 
@@ -883,14 +883,14 @@ def _summary(
     modes: Sequence[str],
     cfg: ExperimentConfig,
 ) -> TrackSummary:
-    setup = fast.TRACKS[track]
-    turns = [t.name for t in fast.track_for(setup.route_file, cfg.corridor_width).turns]
+    setup = WORLDS[track]
+    turns = [t.name for t in track_for(setup.route_file, cfg.corridor_width).turns]
     return summarise(laps, track, turns, speeds, modes, cfg.laps)
 
 
 def write_outputs(result: ExperimentResult) -> list[Path]:
     """The tables (text, Markdown, the paper's YAML layout) and the figures under ``out``."""
-    from automata.bench import plots  # matplotlib: only when there is something to draw
+    from automata.bench.fast import plots  # matplotlib: only when there is something to draw
 
     out = result.out
     written = []
@@ -912,7 +912,7 @@ def write_outputs(result: ExperimentResult) -> list[Path]:
     plot_dir.mkdir(exist_ok=True)
     cfg = result.config
     for name, summary in result.summaries.items():
-        track = fast.track_for(fast.TRACKS[name].route_file, cfg.corridor_width)
+        track = track_for(WORLDS[name].route_file, cfg.corridor_width)
         mine = [r for r in result.laps if r.track == name]
         for v in summary.speeds:
             written.append(

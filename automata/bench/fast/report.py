@@ -5,7 +5,7 @@ number of laps in which each turn failed, per target speed (a turn is one trial 
 the paper's "failed turns out of 10 trials"), the overall turn success rate, the mean cross-track
 error, how often the model's command was used, and the pace per target speed: the mean lap time
 (at the pace driven, ``LapResult.lap_time``), the achieved ground speed and the plan's speed,
-each beside the baseline's, and the failed turns at equal pace (``automata.bench.pace``).
+each beside the baseline's, and the failed turns at equal pace (``automata.bench.fast.pace``).
 ``paper_layout`` writes the counts in the layout of the paper's table (``PAPER``), so the two
 can be read side by side; ``format_text`` and ``format_markdown`` print them next to each other.
 Pure: no I/O.
@@ -19,8 +19,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
-from automata.bench.fast import LapResult
-from automata.bench.pace import EqualPace, equal_pace
+from automata.bench.fast.mode import LapResult
+from automata.bench.fast.pace import EqualPace, equal_pace
 
 # The IKD paper's results (Xiao, Biswas, Stone, RA-L 2021; the figure scripts of ut-amrl/ikd):
 # failed turns out of 10 trials per speed (rows) and turn (columns), and the success rates.

@@ -15,7 +15,7 @@ from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-from automata.bench.wire import RuntimeProcess, Wire, WireCommand, WireThread, World
+from automata.bench.wire.bench import RuntimeProcess, Wire, WireCommand, WireThread, World
 
 __all__ = [
     "EVENT_TIMEOUT_S",

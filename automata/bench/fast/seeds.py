@@ -6,7 +6,7 @@ up to 2x on the same data. With ``train_seeds`` > 1 the experiment trains the le
 per seed and drives each candidate on a held-out drive: laps of their own (``held_out_specs``:
 their own noise seeds and terrain jitter, never one of the experiment's laps) at the speeds
 where the models differ, beside the baseline on the same laps. The candidate with the fewest
-failed turns at equal pace there (``automata.bench.pace``) is kept; ties go to the faster
+failed turns at equal pace there (``automata.bench.fast.pace``) is kept; ties go to the faster
 one. The experiment's tables are then driven with it, and every candidate's laps give each
 learned row its spread: the min, median and max over the seeds (``Spread``).
 
@@ -24,9 +24,10 @@ from typing import Final
 
 import numpy as np
 
-from automata.bench.fast import LapResult, LapSpec, TrackName
-from automata.bench.pace import equal_pace
-from automata.bench.report import TrackSummary, speed_key
+from automata.bench.fast.mode import LapResult, LapSpec
+from automata.bench.fast.pace import equal_pace
+from automata.bench.fast.report import TrackSummary, speed_key
+from automata.bench.worlds import TrackName
 
 # The held-out drive: the speeds where the learned models fail and differ (below 2.0 m/s they
 # hardly fail), a few laps each; 3 x 3 laps per candidate, about a tenth of the backyard's.

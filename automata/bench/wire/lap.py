@@ -19,11 +19,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from automata.bench.sim_world import SimWorld
-from automata.bench.simulator import Simulator
-from automata.bench.terrain import backyard
-from automata.bench.track import TRACKS_DIR, load_track
-from automata.bench.wire import START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.sim.simulator import Simulator
+from automata.bench.sim.terrain import backyard
+from automata.bench.sim.track import load_track
+from automata.bench.wire.bench import START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
+from automata.bench.wire.sim_world import SimWorld
+from automata.bench.worlds import WORLDS
 from automata.config import load, shipped
 
 # A lap of the backyard track is about 40 m; at the slowest target speed the experiment
@@ -102,7 +103,7 @@ def run_wire_lap(
     """Drive one lap; ``keep_recording``: copy the process's recording there (for replay);
     ``viz``: with the live view on, its URL printed before the lap starts."""
     car = load(shipped("bench")).car
-    track = load_track(TRACKS_DIR / "backyard_8turn.yaml")
+    track = load_track(WORLDS["backyard"].route_file)
     sim = Simulator(track, backyard(seed), seed=seed)
     world = SimWorld(sim, car)
     with tempfile.TemporaryDirectory(prefix="automata-wire-lap-") as tmp:

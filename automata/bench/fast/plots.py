@@ -19,9 +19,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from automata.bench.fast import LapResult
-from automata.bench.report import TrackSummary, speed_key
-from automata.bench.track import Track
+from automata.bench.fast.mode import LapResult
+from automata.bench.fast.report import TrackSummary, speed_key
+from automata.bench.sim.track import Track
 
 COLOURS: Final = {
     "baseline": "tab:red",

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from automata.bench.car_model import GRAVITY, CarState
-from automata.bench.terrain import Ground
+from automata.bench.sim.car_model import GRAVITY, CarState
+from automata.bench.sim.terrain import Ground
 from automata.messages import ImuSample
 
 _NOISE_BLOCK = 4096  # samples of random numbers drawn at once (numpy calls are the cost)

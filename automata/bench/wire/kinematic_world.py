@@ -20,8 +20,8 @@ import numpy as np
 import numpy.typing as npt
 
 from automata.ackermann import Ackermann
-from automata.bench.devices.fake_vesc import MotorCommand, MotorState
-from automata.bench.lidar_sim import MAX_RANGE, N_BEAMS, LidarSim
+from automata.bench.sim.lidar_sim import MAX_RANGE, N_BEAMS, LidarSim
+from automata.bench.wire.devices.fake_vesc import MotorCommand, MotorState
 from automata.config import CarConfig
 
 GRAVITY = 9.81

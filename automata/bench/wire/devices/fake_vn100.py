@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TypeAlias
 
-from automata.bench.devices.pty_port import PtyPort
+from automata.bench.wire.devices.pty_port import PtyPort
 from firmware_protocol import ProtocolError
 from firmware_protocol import vn100 as vn
 from firmware_protocol.vn100 import (

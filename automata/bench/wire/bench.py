@@ -41,13 +41,13 @@ from typing import Any, Final, Literal, Protocol, TypeVar
 import numpy.typing as npt
 
 from automata.ackermann import Ackermann
-from automata.bench.devices.fake_heartbeat import FakeHeartbeat
-from automata.bench.devices.fake_hokuyo import FakeHokuyo
-from automata.bench.devices.fake_joystick import FakeJoystick
-from automata.bench.devices.fake_vesc import TIMEOUT_S as VESC_DEFAULT_TIMEOUT_S
-from automata.bench.devices.fake_vesc import FakeVesc, MotorCommand, MotorState, Received
-from automata.bench.devices.fake_vn100 import FakeVn100
-from automata.bench.devices.pose_publisher import PosePublisher
+from automata.bench.wire.devices.fake_heartbeat import FakeHeartbeat
+from automata.bench.wire.devices.fake_hokuyo import FakeHokuyo
+from automata.bench.wire.devices.fake_joystick import FakeJoystick
+from automata.bench.wire.devices.fake_vesc import TIMEOUT_S as VESC_DEFAULT_TIMEOUT_S
+from automata.bench.wire.devices.fake_vesc import FakeVesc, MotorCommand, MotorState, Received
+from automata.bench.wire.devices.fake_vn100 import FakeVn100
+from automata.bench.wire.devices.pose_publisher import PosePublisher
 from automata.config import CarConfig
 from automata.runtime.status import READY_LINE
 from firmware_protocol import vesc as vesc_codec

@@ -44,9 +44,9 @@ from dataclasses import dataclass, replace
 from enum import Enum
 
 from automata.ackermann import STANDSTILL_SPEED
-from automata.bench.sim_world import SimSample
-from automata.bench.wire import WireCommand
-from automata.bench.wire_car import finite, stopped
+from automata.bench.wire.bench import WireCommand
+from automata.bench.wire.car import finite, stopped
+from automata.bench.wire.sim_world import SimSample
 
 __all__ = [
     "DECEL_MARGIN_S",

@@ -14,15 +14,20 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Final, Literal
 
-from automata.bench.car_model import CarParams, CarState
-from automata.bench.track import Track, TurnLabel
+from automata.bench.sim.car_model import CarParams, CarState
+from automata.bench.sim.track import Track, TurnLabel
 
 STUCK_SPEED = 0.1  # m/s: slower than this counts as not moving
 STUCK_SECONDS = 2.0  # s not moving before it is a failure (the definition)
 
 FailureKind = Literal["collision", "stuck"]
+
+
+# Collecting, the car stands still on purpose (a drawn speed near 0, a stop for a blocked arc,
+# then a fresh draw): only this long at rest is the collector stuck, reported as a failure.
+COLLECT_STUCK_S: Final = 30.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from automata.bench.car_model import CarParams, CarState, advance
-from automata.bench.failures import Failure, FailureMonitor, Footprint, StuckDetector
-from automata.bench.imu_synth import ImuParams, ImuSynth
-from automata.bench.lidar_sim import BEAM_ANGLES, LidarSim
-from automata.bench.terrain import Ground, Terrain
-from automata.bench.track import PathLocation, Track
+from automata.bench.sim.car_model import CarParams, CarState, advance
+from automata.bench.sim.failures import Failure, FailureMonitor, Footprint, StuckDetector
+from automata.bench.sim.imu_synth import ImuParams, ImuSynth
+from automata.bench.sim.lidar_sim import BEAM_ANGLES, LidarSim
+from automata.bench.sim.terrain import Ground, Terrain
+from automata.bench.sim.track import PathLocation, Track
 from automata.config import CarConfig
 from automata.messages import Command, ImuSample, Odometry, Pose, Scan
 

@@ -24,16 +24,17 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Final, Literal
+from typing import Final
 
 import numpy as np
 import numpy.typing as npt
 
 from automata import config as config_mod
-from automata.bench.failures import Failure
-from automata.bench.simulator import SimConfig, Simulator
-from automata.bench.terrain import BACKYARD, HALL, INDOOR, Terrain, TerrainLayout
-from automata.bench.track import TRACKS_DIR, Track, load_track
+from automata.bench.sim.failures import COLLECT_STUCK_S, Failure
+from automata.bench.sim.simulator import SimConfig, Simulator
+from automata.bench.sim.terrain import BACKYARD
+from automata.bench.sim.track import Track
+from automata.bench.worlds import WORLDS, CollectDrive, TrackName, route_for, terrain_for, track_for
 from automata.config import Config, with_target_speed
 from automata.control.collect_status import CollectCounters
 from automata.control.controller import Controller
@@ -41,7 +42,6 @@ from automata.control.ikd import Mode
 from automata.control.step import StepInputs
 from automata.control.teleop import CollectStep
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
-from automata.planning.route import Route, load_route
 from automata.record import schema
 from automata.runtime.assembly import Assembly, RecorderSettings, drawn_statics, open_recorder
 
@@ -61,28 +61,9 @@ _RECORD_FLUSH_S: Final = 0.05  # chunk flush interval while collecting: short wa
 # Scans are computed for the collision checks but not recorded (run_collection).
 _COLLECT_TOPICS: Final = frozenset({schema.TOPIC_IMU, schema.TOPIC_POSE, schema.TOPIC_ODOM})
 
-TrackName = Literal["backyard", "indoor", "hall"]
-
 
 class FastModeError(RuntimeError):
     """A fast-mode run that cannot go on (a schedule that does not fit the physics clock)."""
-
-
-@dataclass(frozen=True, slots=True)
-class TrackSetup:
-    """A track, the terrain layout it lies on, and the route file the controller follows."""
-
-    name: TrackName
-    route_file: Path
-    layout: TerrainLayout
-
-
-TRACKS: Final[dict[str, TrackSetup]] = {
-    "backyard": TrackSetup("backyard", TRACKS_DIR / "backyard_8turn.yaml", BACKYARD),
-    "indoor": TrackSetup("indoor", TRACKS_DIR / "indoor_4turn.yaml", INDOOR),
-    # The harder unseen track: low vibration but poor grip under two of its turns.
-    "hall": TrackSetup("hall", TRACKS_DIR / "hall_5turn.yaml", HALL),
-}
 
 
 def bench_config(**overrides: object) -> Config:
@@ -219,38 +200,6 @@ class Schedule:
             tick = nxt
 
 
-_ROUTES: dict[Path, Route] = {}
-_TRACKS: dict[tuple[Path, float], Track] = {}
-_TERRAINS: dict[tuple[TerrainLayout, int, int], Terrain] = {}
-_TERRAINS_KEPT = 32  # about 3 MB each: an experiment's 10 laps x 2 tracks, with room
-
-
-def route_for(path: Path) -> Route:
-    """The route of a track file, loaded once per process."""
-    if path not in _ROUTES:
-        _ROUTES[path] = load_route(path)
-    return _ROUTES[path]
-
-
-def track_for(path: Path, corridor_width: float) -> Track:
-    """The simulator's track (walls) for a file and width, built once per process."""
-    key = (path, corridor_width)
-    if key not in _TRACKS:
-        _TRACKS[key] = load_track(path, corridor_width)
-    return _TRACKS[key]
-
-
-def terrain_for(layout: TerrainLayout, seed: int, lap: int) -> Terrain:
-    """A terrain with one lap's jitter, rasterised once per process (the settings of an
-    experiment drive the same laps' terrains)."""
-    key = (layout, seed, lap)
-    if key not in _TERRAINS:
-        if len(_TERRAINS) >= _TERRAINS_KEPT:
-            _TERRAINS.clear()
-        _TERRAINS[key] = Terrain.generate(layout, seed, lap)
-    return _TERRAINS[key]
-
-
 @dataclass(frozen=True, slots=True)
 class LapSpec:
     """One seeded lap: the track, the controller and its target speed, the trial's seeds.
@@ -279,7 +228,7 @@ class LapSpec:
 def lap_config(spec: LapSpec, base: Config | None = None) -> Config:
     """The run config of a lap: the bench config with the lap's mode, model, speed and route."""
     cfg = base or bench_config()
-    setup = TRACKS[spec.track]
+    setup = WORLDS[spec.track]
     controller = replace(cfg.controller, mode=spec.mode, model=spec.model)
     if spec.carrot_distance is not None:
         controller = replace(controller, carrot_distance=spec.carrot_distance)
@@ -294,7 +243,7 @@ def run_lap(
 ) -> LapResult:
     """Drive one lap from rest at the start line; see the module docstring for the schedule."""
     cfg = lap_config(spec, base)
-    setup = TRACKS[spec.track]
+    setup = WORLDS[spec.track]
     track = track_for(setup.route_file, spec.corridor_width)
     terrain = terrain_for(setup.layout, spec.terrain_seed, spec.trial + 1)
     sim = Simulator(track, terrain, seed=spec.seed, car_config=cfg.car, config=spec.sim)
@@ -404,13 +353,6 @@ class CollectionResult:
         return sum(1 for f in self.failures if f.kind == "collision")
 
 
-CollectDrive = Literal["random", "route"]
-
-# Collecting, the car stands still on purpose (a drawn speed near 0, a stop for a blocked arc,
-# then a fresh draw): only this long at rest is the collector stuck, reported as a failure.
-COLLECT_STUCK_S: Final = 30.0
-
-
 def collection_config(
     cfg: Config,
     *,
@@ -428,7 +370,7 @@ def collection_config(
     """
     if track is None and drive != "random":
         raise ValueError(f"drive={drive!r} needs a track (the route to follow)")
-    route = replace(cfg.route, file=None if track is None else TRACKS[track].route_file)
+    route = replace(cfg.route, file=None if track is None else WORLDS[track].route_file)
     controller = cfg.controller
     if carrot_distance is not None:
         controller = replace(controller, carrot_distance=carrot_distance)
@@ -494,7 +436,7 @@ def run_collection(
         terrain = terrain_for(BACKYARD, terrain_seed, 0)
         route = None
     else:
-        setup = TRACKS[track]
+        setup = WORLDS[track]
         walls = track_for(setup.route_file, corridor_width)
         # The training data keep lap 0's terrain jitter however many laps they drive.
         sim_cfg = SimConfig(jitter_per_lap=False, stuck_seconds=COLLECT_STUCK_S)

@@ -26,9 +26,9 @@ import numpy as np
 import numpy.typing as npt
 
 from automata.ackermann import Ackermann
-from automata.bench.devices.fake_vesc import MotorCommand, MotorState
-from automata.bench.failures import Failure
-from automata.bench.simulator import Simulator
+from automata.bench.sim.failures import Failure
+from automata.bench.sim.simulator import Simulator
+from automata.bench.wire.devices.fake_vesc import MotorCommand, MotorState
 from automata.config import CarConfig
 from automata.messages import STOP, Command
 
