@@ -169,16 +169,10 @@ class Controller:
             self._desired_speed = decision.command.speed
             policy_out = self.policy.command(decision.command, self.window, now_ns)
         final = self.supervisor.step(
-            SupervisorInputs.from_samples(
-                imu=inputs.imu,
-                pose=pose,
-                scan=inputs.scan,
-                odometry=inputs.odometry,
-                joystick=inputs.joystick,
-                heartbeat=inputs.heartbeat,
+            SupervisorInputs.from_step(
+                inputs,
                 localization_lost=lost,
                 lidar_blind=self.blindness.blind(inputs.scan),
-                shutdown=inputs.shutdown,
             ),
             None if policy_out is None else policy_out.command,
             now_ns,

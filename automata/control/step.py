@@ -12,28 +12,18 @@ that wakes it waits only for what needs that packet.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch
+from automata.car_inputs import StepInputs as StepInputs  # the step's inputs, beside their table
 from automata.control.ikd import PolicyOutput
 from automata.control.latency import ModelLatency
 from automata.control.supervisor import SupervisorOutput
-from automata.messages import ImuSample, JoystickState, Odometry, OperatorHeartbeat, Pose, Scan
+from automata.messages import ImuSample, Pose, Scan
 from automata.planning.baseline import BaselineDecision
 from automata.planning.route import Progress
-
-
-@dataclass(frozen=True, slots=True)
-class StepInputs:
-    """The newest sample of each kind (None: never received) and the process's state."""
-
-    imu: ImuSample | None = None
-    pose: Pose | None = None
-    scan: Scan | None = None
-    odometry: Odometry | None = None
-    joystick: JoystickState | None = None
-    heartbeat: OperatorHeartbeat | None = None
-    shutdown: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,3 +60,14 @@ class ControlStep(Protocol):
 
     def model_latency(self) -> ModelLatency | None:
         """The latency the step's learned model was trained with (None: no model)."""
+
+
+def check_table(table: Sequence[CarInput]) -> None:
+    """Raise ``TableMismatch`` unless each input of ``table`` that feeds the step as it
+    arrives has its ``ControlStep`` method."""
+    for row in table:
+        if row.feeds_step and not callable(getattr(ControlStep, row.field, None)):
+            raise TableMismatch(f"ControlStep has no {row.field}() for the {row.name} input")
+
+
+check_table(CAR_INPUTS)

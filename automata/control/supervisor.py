@@ -51,37 +51,31 @@ Rules, in the order they are applied:
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Literal
+from typing import Any, Literal
 
 from automata.ackermann import Ackermann
-from automata.config import CarConfig, Config, SupervisorConfig, geofenced
-from automata.messages import (
-    Command,
-    ImuSample,
-    JoystickState,
-    Odometry,
-    OperatorHeartbeat,
-    Pose,
-    Scan,
+from automata.car_inputs import (
+    CAR_INPUTS,
+    WATCHED,
+    CarInput,
+    Sample,
+    StepInputs,
+    TableMismatch,
+    match_fields,
+    watch_of,
 )
+from automata.car_inputs import Input as Input  # what it watches, declared with the inputs
+from automata.config import CarConfig, Config, SupervisorConfig, geofenced
+from automata.messages import Command, JoystickState, OperatorHeartbeat
 
 # A late step must not license a speed jump: while no command was sent the car did not
 # accelerate, so the ramp is computed over at most this long (four periods at 40 Hz).
 MAX_STEP_DT = 0.1  # s
 
 _NS_PER_S = 1_000_000_000
-
-
-class Input(str, Enum):
-    """An input whose age the supervisor watches."""
-
-    IMU = "imu"
-    LOCALIZATION = "localization"
-    LIDAR = "lidar"
-    VESC = "vesc"
 
 
 ALL_INPUTS = frozenset(Input)
@@ -97,12 +91,7 @@ def monitored_inputs(cfg: Config, mode: Literal["run", "collect"]) -> frozenset[
     watched: the operator said the car runs without it.
     """
     wanted = ALL_INPUTS if mode == "run" else _collect_inputs(cfg)
-    required = {
-        Input.IMU: cfg.imu.required,
-        Input.LOCALIZATION: cfg.localization.required,
-        Input.LIDAR: cfg.lidar.required,
-        Input.VESC: cfg.vesc.required,
-    }
+    required = {watch_of(row).input: row.required(cfg) for row in WATCHED}
     return frozenset(i for i in wanted if required[i])
 
 
@@ -149,12 +138,6 @@ class Reason(str, Enum):
     NONFINITE_COMMAND = "nonfinite_command"
 
 
-_STALE_REASON = {
-    Input.IMU: Reason.IMU_STALE,
-    Input.LOCALIZATION: Reason.LOCALIZATION_STALE,
-    Input.LIDAR: Reason.LIDAR_STALE,
-    Input.VESC: Reason.VESC_STALE,
-}
 _REASON_ORDER = {r: i for i, r in enumerate(Reason)}
 
 
@@ -168,9 +151,24 @@ class Limit(str, Enum):
     FREE_PATH = "free_path"  # the speed cap: faster would not stop within the free path
 
 
+def _stamp_field(row: CarInput) -> str:
+    """The ``SupervisorInputs`` field of a watched input: its newest sample's host time."""
+    return f"{row.field}_t_ns"
+
+
+_STAMP_FIELD = {watch_of(row).input: _stamp_field(row) for row in WATCHED}
+_STAMPED = tuple((_stamp_field(row), row.field) for row in WATCHED)  # (stamp, StepInputs field)
+# The operator links' samples, whole: their deadman and e-stops.
+_LINK_FIELDS = tuple(row.field for row in CAR_INPUTS if row.operator_link)
+
+
 @dataclass(frozen=True, slots=True)
 class SupervisorInputs:
-    """The newest input of each kind, as host receive times (None: never received)."""
+    """The newest input of each kind, as host receive times (None: never received).
+
+    One field per input of the car's table (``automata.car_inputs``): a watched input's host
+    time (``<field>_t_ns``), an operator link's whole sample; then what the step found.
+    """
 
     imu_t_ns: int | None = None
     pose_t_ns: int | None = None
@@ -184,32 +182,55 @@ class SupervisorInputs:
     shutdown: bool = False  # SIGINT/SIGTERM arrived
 
     @classmethod
-    def from_samples(
+    def from_step(
         cls,
+        inputs: StepInputs,
         *,
-        imu: ImuSample | None = None,
-        pose: Pose | None = None,
-        scan: Scan | None = None,
-        odometry: Odometry | None = None,
-        joystick: JoystickState | None = None,
-        heartbeat: OperatorHeartbeat | None = None,
         localization_lost: bool = False,
         lidar_blind: bool = False,
-        shutdown: bool = False,
     ) -> SupervisorInputs:
-        """The inputs from the newest samples (the runtime's state holds exactly these)."""
+        """The inputs from the step's newest samples and what the step found in them."""
+        per_input: dict[str, Any] = {
+            stamp: _stamp(getattr(inputs, field)) for stamp, field in _STAMPED
+        }
+        per_input |= {field: getattr(inputs, field) for field in _LINK_FIELDS}
+        odometry = inputs.odometry
         return cls(
-            imu_t_ns=None if imu is None else imu.t_host_ns,
-            pose_t_ns=None if pose is None else pose.t_host_ns,
-            scan_t_ns=None if scan is None else scan.t_host_ns,
-            odometry_t_ns=None if odometry is None else odometry.t_host_ns,
-            joystick=joystick,
-            heartbeat=heartbeat,
+            **per_input,
             vesc_fault=0 if odometry is None else odometry.fault,
             localization_lost=localization_lost,
             lidar_blind=lidar_blind,
-            shutdown=shutdown,
+            shutdown=inputs.shutdown,
         )
+
+
+# What is not one per input: the VESC's fault code, the step's findings, the shutdown request.
+_OWN_FIELDS = ("vesc_fault", "localization_lost", "lidar_blind", "shutdown")
+
+
+def check_table(table: Sequence[CarInput]) -> None:
+    """Raise ``TableMismatch`` unless ``SupervisorInputs`` has one field per input of
+    ``table`` (and its own) and each watched input's stale reason is a ``Reason``."""
+    watched = [row for row in table if row.watch is not None]
+    reasons = {r.value for r in Reason}
+    for row in watched:
+        if watch_of(row).stale not in reasons:
+            raise TableMismatch(f"{row.name}'s stale reason {watch_of(row).stale} is no Reason")
+    match_fields(
+        SupervisorInputs,
+        [_stamp_field(row) for row in watched]
+        + [row.field for row in table if row.operator_link]
+        + list(_OWN_FIELDS),
+    )
+
+
+check_table(CAR_INPUTS)
+_STALE_REASON = {watch_of(row).input: Reason(watch_of(row).stale) for row in WATCHED}
+
+
+def _stamp(sample: Sample | None) -> int | None:
+    """A sample's host receive time (None: no sample yet)."""
+    return None if sample is None else sample.t_host_ns
 
 
 @dataclass(frozen=True, slots=True)
@@ -281,10 +302,7 @@ class Supervisor:
         self.car = car
         self.monitored = frozenset(monitored)
         self._max_age_ns = {
-            Input.IMU: round(config.imu_max_age * _NS_PER_S),
-            Input.LOCALIZATION: round(config.localization_max_age * _NS_PER_S),
-            Input.LIDAR: round(config.lidar_max_age * _NS_PER_S),
-            Input.VESC: round(config.vesc_max_age * _NS_PER_S),
+            w.input: round(w.max_age(config) * _NS_PER_S) for w in map(watch_of, WATCHED)
         }
         self.speed_range = _speed_range(car)
         # The servo's, not the plan's max_curvature: the IKD model may steer more than the plan
@@ -474,14 +492,8 @@ class Supervisor:
             reasons.add(Reason.SHUTDOWN)
         if self._estop:
             reasons.add(Reason.ESTOP)
-        times = {
-            Input.IMU: inputs.imu_t_ns,
-            Input.LOCALIZATION: inputs.pose_t_ns,
-            Input.LIDAR: inputs.scan_t_ns,
-            Input.VESC: inputs.odometry_t_ns,
-        }
         for which in self.monitored:
-            t = times[which]
+            t: int | None = getattr(inputs, _STAMP_FIELD[which])
             limit = self._max_age_ns[which]
             # A stamp from the future by more than the age is a clock bug, not freshness.
             if t is None or not -limit <= now_ns - t <= limit:

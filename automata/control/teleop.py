@@ -159,16 +159,10 @@ class CollectStep:
                 inputs.joystick, self.cfg.joystick, self.cfg.car.max_curvature
             )
         final = self.supervisor.step(
-            SupervisorInputs.from_samples(
-                imu=inputs.imu,
-                pose=inputs.pose,
-                scan=inputs.scan,
-                odometry=inputs.odometry,
-                joystick=inputs.joystick,
-                heartbeat=inputs.heartbeat,
+            SupervisorInputs.from_step(
+                inputs,
                 localization_lost=lost,
                 lidar_blind=self.blindness is not None and self.blindness.blind(inputs.scan),
-                shutdown=inputs.shutdown,
             ),
             proposed,
             now_ns,

@@ -25,11 +25,13 @@ name, so it reads both.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
 from foxglove import messages as fm
 
+from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch
 from automata.control.step import StepResult
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.planning.route import Route
@@ -288,6 +290,22 @@ TOPICS: Final[dict[str, TopicSpec]] = {
         _drawn(TOPIC_SCENE_PLAN, fm.SceneUpdate, StepResult),
     )
 }
+
+
+def check_table(table: Sequence[CarInput]) -> None:
+    """Raise ``TableMismatch`` unless each recorded input of ``table`` has its topic here,
+    carrying its sample type."""
+    for row in table:
+        if row.topic is None:
+            continue
+        spec = TOPICS.get(row.topic)
+        if spec is None or spec.message_type is not row.sample:
+            raise TableMismatch(
+                f"{row.topic} of the {row.name} input is not a topic of {row.sample}"
+            )
+
+
+check_table(CAR_INPUTS)
 
 # Every channel of a file, registered when it opens (a channel costs nothing until used).
 CHANNELS: Final[dict[str, ChannelSpec]] = (

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Final, Literal
 
 from automata import config as config_mod
+from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch, recorded_topics
 from automata.config import Config, LidarConfig
 from automata.control.controller import Controller
 from automata.control.step import ControlStep, StepInputs, StepResult
@@ -40,18 +41,10 @@ from automata.viz.live import LiveView
 log = logging.getLogger("automata.runtime")  # the process's lines, one logger name as before
 
 Mode = Literal["run", "collect"]
-Sample = ImuSample | Scan | Pose | Odometry | JoystickState  # what a sensor topic carries
+Sample = ImuSample | Scan | Pose | Odometry | JoystickState  # what a recorded topic carries
 
 # The sensors' topics, all recorded on the car (the fast mode leaves the scans out).
-SENSOR_TOPICS: Final = frozenset(
-    {
-        schema.TOPIC_IMU,
-        schema.TOPIC_SCAN,
-        schema.TOPIC_POSE,
-        schema.TOPIC_ODOM,
-        schema.TOPIC_JOYSTICK,
-    }
-)
+SENSOR_TOPICS: Final = recorded_topics(CAR_INPUTS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,17 +119,16 @@ class Assembly:
         return result
 
     def attach(self, devices: CarDevices, lidar: LidarConfig | None = None) -> None:
-        """Listen to the drivers' topics: the IMU, the scans and the poses into the step, every
-        topic to the sinks (a view may be shown later), and with ``lidar.republish`` in
-        ``lidar`` every scan sent on to ROS (last: after the recorder has it)."""
-        devices.imu.topic.add_listener(self.imu)
-        devices.lidar.topic.add_listener(self.scan)
-        devices.localization.topic.add_listener(self.pose)
-        for name, topic in (
-            (schema.TOPIC_ODOM, devices.vesc.topic),
-            (schema.TOPIC_JOYSTICK, devices.joystick.topic),
-        ):
-            topic.add_listener(self._recording(name))
+        """Listen to the drivers' topics: those that feed the step (the IMU, the scans and the
+        poses) into it, every recorded topic to the sinks (a view may be shown later), and with
+        ``lidar.republish`` in ``lidar`` every scan sent on to ROS (last: after the recorder
+        has it)."""
+        for row in CAR_INPUTS:
+            topic = devices.driver(row.name).topic
+            if row.feeds_step:
+                topic.add_listener(getattr(self, row.field))  # Assembly.imu, .scan, .pose
+            elif row.topic is not None:
+                topic.add_listener(self._recording(row.topic))
         target = None if lidar is None else lidar.republish_target
         if lidar is not None and target is not None:
             driver = devices.lidar
@@ -151,6 +143,17 @@ class Assembly:
 
     def _recording(self, topic: str) -> Callable[[Sample], None]:
         return functools.partial(self.record, topic)
+
+
+def check_table(table: Sequence[CarInput]) -> None:
+    """Raise ``TableMismatch`` unless each input of ``table`` that feeds the step has its
+    method here (what ``Assembly.attach`` listens with)."""
+    for row in table:
+        if row.feeds_step and not callable(getattr(Assembly, row.field, None)):
+            raise TableMismatch(f"Assembly has no {row.field}() for the {row.name} input")
+
+
+check_table(CAR_INPUTS)
 
 
 class _Both:

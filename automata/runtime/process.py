@@ -213,16 +213,7 @@ class Runtime:
     # --- the control loop -----------------------------------------------------------------
 
     def inputs(self) -> StepInputs:
-        d = self.devices
-        return StepInputs(
-            imu=d.imu.topic.latest,
-            pose=d.localization.topic.latest,
-            scan=d.lidar.topic.latest,
-            odometry=d.vesc.topic.latest,
-            joystick=d.joystick.topic.latest,
-            heartbeat=d.heartbeat.topic.latest,
-            shutdown=self._shutdown.is_set(),
-        )
+        return self.devices.newest(shutdown=self._shutdown.is_set())
 
     async def _control_loop(self) -> None:
         self.heartbeat.start(self.clock())

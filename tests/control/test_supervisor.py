@@ -9,6 +9,7 @@ import pytest
 
 from automata import config
 from automata.config import CarConfig, SupervisorConfig
+from automata.control.step import StepInputs
 from automata.control.supervisor import (
     MAX_STEP_DT,
     Input,
@@ -335,7 +336,7 @@ def test_vesc_fault_stops() -> None:
     assert out.reasons == (Reason.VESC_FAULT,)
 
 
-def test_inputs_from_samples() -> None:
+def test_inputs_from_the_step() -> None:
     imu = ImuSample(t_host_ns=1, t_sensor_ns=None, accel=(0, 0, -9.81), gyro=(0, 0, 0))
     pose = Pose(t_host_ns=2, stamp=0.0, x=0, y=0, theta=0)
     scan = Scan(
@@ -346,11 +347,11 @@ def test_inputs_from_samples() -> None:
     )
     odom = Odometry(t_host_ns=4, speed=0.0, erpm=180.0, v_in=12.0, fault=3)
     js = joystick()
-    inputs = SupervisorInputs.from_samples(
-        imu=imu, pose=pose, scan=scan, odometry=odom, joystick=js, shutdown=True
+    inputs = SupervisorInputs.from_step(
+        StepInputs(imu=imu, pose=pose, scan=scan, odometry=odom, joystick=js, shutdown=True)
     )
     assert inputs == SupervisorInputs(1, 2, 3, 4, js, vesc_fault=3, shutdown=True)
-    assert SupervisorInputs.from_samples() == SupervisorInputs()
+    assert SupervisorInputs.from_step(StepInputs()) == SupervisorInputs()
 
 
 # --- deadman --------------------------------------------------------------------------------
