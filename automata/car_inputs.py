@@ -10,11 +10,15 @@ e-stops) and when the car does not start without it (``required``).
 The rest is derived from the table: the device set and which devices are required
 (``CarDevices``), the step's inputs from the drivers (``CarDevices.newest``), the supervisor's
 inputs, max ages, stale reasons and watched set (``control.supervisor``), the runtime's wiring
-(``Assembly.attach``) and the recorded topics (``SENSOR_TOPICS``). Where typing needs explicit
-fields (``StepInputs``, ``SupervisorInputs``, ``CarDevices``) their modules check them against
-the table when they are imported (``match_fields``): a row they lack stops the import. A new
-sensor is a row here, its driver's field in ``CarDevices``, its ``StepInputs`` field and its
-recording schema; a watched one also its ``Input``, max age and stale ``Reason``.
+(``Assembly.attach``), the recorded topics (``SENSOR_TOPICS``) and the schema's names for them
+(``record.schema.TOPIC_IMU``, ...). Where typing needs explicit fields (``StepInputs``,
+``SupervisorInputs``, ``CarDevices``) or a method per input (``ControlStep``, ``Assembly``),
+and where the recording says how to encode a topic (``record.schema.TOPICS``), each module
+checks itself against the table when it is imported (its ``check_table``): a row it lacks
+stops the import. A new sensor is a row here, its driver's field in ``CarDevices``, its
+``StepInputs`` field and its topic's encoding; a watched one also its ``Input``, its
+``supervisor`` max age and its stale ``Reason``. Each has its row in docs/SAFETY.md: what
+stops the car when it fails.
 """
 
 from __future__ import annotations
@@ -139,6 +143,15 @@ def watch_of(row: CarInput) -> Watch:
     if row.watch is None:
         raise TableMismatch(f"{row.name} is not watched by the supervisor")
     return row.watch
+
+
+def recorded_topic(name: str, table: Iterable[CarInput] = CAR_INPUTS) -> str:
+    """The recording topic of the input ``name`` (``TableMismatch``: no such input, or not
+    recorded)."""
+    for row in table:
+        if row.name == name and row.topic is not None:
+            return row.topic
+    raise TableMismatch(f"no recorded car input {name!r}")
 
 
 def recorded_topics(table: Iterable[CarInput] = CAR_INPUTS) -> frozenset[str]:

@@ -31,7 +31,7 @@ from typing import Any, Final, Literal
 
 from foxglove import messages as fm
 
-from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch
+from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch, recorded_topic
 from automata.control.step import StepResult
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.planning.route import Route
@@ -39,12 +39,12 @@ from automata.record.wellknown import CarBody, Drawn
 
 RECORD_SCHEMA_VERSION: Final = "2"
 
-# The data: what callers put and the reader yields.
-TOPIC_IMU: Final = "/imu"
-TOPIC_SCAN: Final = "/scan"
-TOPIC_POSE: Final = "/pose"
-TOPIC_ODOM: Final = "/odom"
-TOPIC_JOYSTICK: Final = "/joystick"
+# The data: what callers put and the reader yields. The car's inputs' topics are their table's.
+TOPIC_IMU: Final = recorded_topic("imu")
+TOPIC_SCAN: Final = recorded_topic("lidar")
+TOPIC_POSE: Final = recorded_topic("localization")
+TOPIC_ODOM: Final = recorded_topic("vesc")
+TOPIC_JOYSTICK: Final = recorded_topic("joystick")
 TOPIC_COMMAND_BASELINE: Final = "/command/baseline"
 TOPIC_COMMAND_FINAL: Final = "/command/final"
 TOPIC_SUPERVISOR: Final = "/supervisor"

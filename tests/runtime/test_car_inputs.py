@@ -20,6 +20,7 @@ from automata.car_inputs import (
     StepInputs,
     TableMismatch,
     Watch,
+    recorded_topic,
     recorded_topics,
     watch_of,
 )
@@ -163,6 +164,10 @@ def test_every_recorded_input_is_recorded_on_its_topic(cfg: Config) -> None:
         if row.topic is not None:
             assert type(recorded[row.topic]) is row.sample
             assert schema.TOPICS[row.topic].message_type is row.sample
+            assert recorded_topic(row.name) == row.topic
+        else:
+            with pytest.raises(TableMismatch, match=row.name):
+                recorded_topic(row.name)
 
 
 WHEEL = CarInput(
