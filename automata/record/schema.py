@@ -25,11 +25,13 @@ name, so it reads both.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
 from foxglove import messages as fm
 
+from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch, recorded_topic
 from automata.control.step import StepResult
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.planning.route import Route
@@ -37,12 +39,12 @@ from automata.record.wellknown import CarBody, Drawn
 
 RECORD_SCHEMA_VERSION: Final = "2"
 
-# The data: what callers put and the reader yields.
-TOPIC_IMU: Final = "/imu"
-TOPIC_SCAN: Final = "/scan"
-TOPIC_POSE: Final = "/pose"
-TOPIC_ODOM: Final = "/odom"
-TOPIC_JOYSTICK: Final = "/joystick"
+# The data: what callers put and the reader yields. The car's inputs' topics are their table's.
+TOPIC_IMU: Final = recorded_topic("imu")
+TOPIC_SCAN: Final = recorded_topic("lidar")
+TOPIC_POSE: Final = recorded_topic("localization")
+TOPIC_ODOM: Final = recorded_topic("vesc")
+TOPIC_JOYSTICK: Final = recorded_topic("joystick")
 TOPIC_COMMAND_BASELINE: Final = "/command/baseline"
 TOPIC_COMMAND_FINAL: Final = "/command/final"
 TOPIC_SUPERVISOR: Final = "/supervisor"
@@ -288,6 +290,22 @@ TOPICS: Final[dict[str, TopicSpec]] = {
         _drawn(TOPIC_SCENE_PLAN, fm.SceneUpdate, StepResult),
     )
 }
+
+
+def check_table(table: Sequence[CarInput]) -> None:
+    """Raise ``TableMismatch`` unless each recorded input of ``table`` has its topic here,
+    carrying its sample type."""
+    for row in table:
+        if row.topic is None:
+            continue
+        spec = TOPICS.get(row.topic)
+        if spec is None or spec.message_type is not row.sample:
+            raise TableMismatch(
+                f"{row.topic} of the {row.name} input is not a topic of {row.sample}"
+            )
+
+
+check_table(CAR_INPUTS)
 
 # Every channel of a file, registered when it opens (a channel costs nothing until used).
 CHANNELS: Final[dict[str, ChannelSpec]] = (
