@@ -3,6 +3,9 @@
 The bridges that feed the runtime from ROS (ENML's poses, urg_node's scans) differ only in the
 message they take and what they send on; how a node subscribes and spins is written here once.
 ROS is imported only when ``spin`` runs, so the bridges' conversions import and test without it.
+
+On ROS 1 the node waits for its master and rejoins a restarted one (``ros1_node``), and a
+publisher of another type or layout is named in the bridge's log (``ros_refusal``).
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from collections.abc import Callable
 from typing import Any
 
 from automata import exit_codes
+from automata.bridges import ros1_node
+from automata.bridges.ros_refusal import RefusalLog
 
 log = logging.getLogger(__name__)
 
@@ -39,8 +44,10 @@ def _message_type(message: tuple[str, str]) -> Any:
 def _spin_ros1(
     node: str, message: tuple[str, str], topic: str, callback: Callable[[Any], None]
 ) -> None:
-    rospy = importlib.import_module("rospy")
-    rospy.init_node(node)
+    rospy = ros1_node.start(node)
+    if rospy is None:
+        return
+    RefusalLog.install(rospy.resolve_name(topic))
     # queue_size 1: only the newest message matters to a controller; older ones are stale.
     rospy.Subscriber(topic, _message_type(message), callback, queue_size=1, tcp_nodelay=True)
     rospy.spin()

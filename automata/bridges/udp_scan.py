@@ -33,6 +33,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Final
 
 from automata import exit_codes
+from automata.bridges import ros1_node
 from automata.bridges.scan_relay import LaserScanFields, to_laser_scan
 from automata.messages import Scan
 from automata.protocols.hokuyo import RelaySession, ScanStream
@@ -165,9 +166,10 @@ def _serve(
 
 
 def _run_ros1(topic: str, sock: socket.socket, receiver: ScanReceiver) -> None:
-    rospy = importlib.import_module("rospy")
+    rospy = ros1_node.start("udp_scan_bridge")
+    if rospy is None:
+        return
     msg_type = importlib.import_module("sensor_msgs.msg").LaserScan
-    rospy.init_node("udp_scan_bridge")
     pub = rospy.Publisher(topic, msg_type, queue_size=1, tcp_nodelay=True)
     _serve(
         sock,
