@@ -25,6 +25,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("automata.learn.cli", "train an IKD model from recordings (training box)"),
     "export": ("automata.learn.cli", "export a training checkpoint to ONNX (training box)"),
     "evaluate-model": ("automata.learn.cli", "offline metrics of a model on recordings"),
+    "import": (
+        "automata.rosbag_import.cli",
+        "ROS 1/2 bags of the paper's stack as recordings, to train from (training box)",
+    ),
     "replay": (
         "automata.replay.cli",
         "the control step offline on a recording, with a model: before driving it",

@@ -147,7 +147,10 @@ class RecordingWriter:
         flush_interval: float = FLUSH_INTERVAL_S,
         fsync_interval: float = FSYNC_INTERVAL_S,
         statics: Sequence[tuple[str, Message]] = (),
+        unix_minus_monotonic_ns: int | None = None,
     ) -> None:
+        """``unix_minus_monotonic_ns``: what log times are off UNIX time, when they are not
+        this host's monotonic clock (an import stamped with ROS time: 0); None: measured."""
         if not hasattr(McapWriter, "flush"):  # closes the open chunk: mcap >= 1.6
             raise RecordWriteError("the recorder needs mcap >= 1.6 (Writer.flush)")
         if rotate_bytes <= 0 or rotate_seconds <= 0 or queue_size <= 0 or flush_interval <= 0:
@@ -161,6 +164,7 @@ class RecordingWriter:
         # What holds for the whole recording (the laser mount, the car, the route): at the
         # top of every file, so that each file alone shows them.
         self._statics = tuple(statics)
+        self._clock_offset = unix_minus_monotonic_ns
         for topic, _ in self._statics:
             if topic not in TOPICS:
                 raise UnknownTopicError(f"{topic!r} is not a recording topic")
@@ -400,7 +404,11 @@ class RecordingWriter:
                     "package_version": _package_version(),
                     "created_utc": stamp.isoformat(),
                     # UNIX ns = log time + this: log times are host monotonic ns.
-                    "unix_minus_monotonic_ns": str(time.time_ns() - time.monotonic_ns()),
+                    "unix_minus_monotonic_ns": str(
+                        time.time_ns() - time.monotonic_ns()
+                        if self._clock_offset is None
+                        else self._clock_offset
+                    ),
                 },
             )
             w.add_metadata(META_CONFIG, self._config)
