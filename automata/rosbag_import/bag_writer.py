@@ -1,9 +1,10 @@
-"""Bags the tests write themselves with rosbags: ROS 1 ``.bag``, ROS 2 directories and
-``.mcap`` files, from a recording or from messages built here.
+"""Bags as the paper's stack records them, written with rosbags: ROS 1 ``.bag``, ROS 2
+directories and ``.mcap`` files, from a recording (``from_recording``) or message by message.
+What the import's tests and its benchmark read: no ROS install needed.
 
 ``Bag(kind)`` builds messages of that ROS generation (``imu``, ``odometry``, ``command``,
 ``joy``, ``vesc``, ``pose``, ``scan``, each stamped at ``t_ns``) and ``write`` puts them in a
-bag at ``path`` with the log time of each.
+bag at ``path`` with the log time of each. VescStateStamped is vesc_msgs' layout.
 """
 
 from __future__ import annotations
@@ -92,9 +93,7 @@ class Bag:
         )
 
     def command(self, t_ns: int, speed: float, curvature: float) -> Any:
-        return self.t[ACKERMANN](
-            header=self._header(t_ns, ""), velocity=speed, curvature=curvature
-        )
+        return self.t[ACKERMANN](header=self._header(t_ns, ""), velocity=speed, curvature=curvature)
 
     def joy(self, t_ns: int, axes: Iterable[float], buttons: Iterable[int]) -> Any:
         return self.t[JOY](
