@@ -21,6 +21,7 @@ breaks a rule (``errors.RULES``) stops the import and leaves nothing behind.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import shutil
@@ -35,6 +36,7 @@ import numpy as np
 from automata import config as config_mod
 from automata.ackermann import Ackermann
 from automata.config import Config
+from automata.messages import ImuSample
 from automata.model_contract import IMU_WINDOW_RATE_HZ
 from automata.record import schema
 from automata.record.codec import Message
@@ -65,6 +67,7 @@ GRAVITY: Final = 9.81
 # The writer's queue and how far ahead of the disk the import may run (as fast mode's).
 _QUEUE: Final = 1 << 16
 _BACKLOG: Final = _QUEUE // 4
+_BACKLOG_CHECK: Final = 256  # messages between two looks at the backlog (well below it)
 # The writer drains a backlog of 16 000 records in well under a second; this bounds a stalled
 # disk.
 _WAIT_S: Final = 60.0
@@ -118,6 +121,7 @@ def _name(msgtype: str) -> str:
     return str(msgtype).rsplit("/", 1)[-1]
 
 
+@functools.cache  # read only once made: AnyReader copies the definitions it needs
 def _typestore() -> Any:
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -304,15 +308,16 @@ def _import_bag(bag: Path, directory: Path, tm: TopicMap, cfg: Config) -> BagSum
                         raise BagRuleError(
                             name, topic, "wrong_type", f"{s.msgtype} lacks a field: {e}"
                         ) from e
-                    if s.role == "imu":
-                        imu.add(t_ns, message.accel[2])  # type: ignore[union-attr]
+                    if isinstance(message, ImuSample):
+                        imu.add(t_ns, message.accel[2])
                     writer.put(s.record_topic, t_ns, message)
                     counts[s.record_topic] += 1
                 first_ns = t_ns if first_ns is None else min(first_ns, t_ns)
                 newest = max(newest, t_ns)
-                stats = writer.stats
-                if stats.enqueued - stats.written - stats.invalid > _BACKLOG:
-                    writer.wait_flushed(newest - 1, _WAIT_S)
+                if messages % _BACKLOG_CHECK == 0:
+                    stats = writer.stats
+                    if stats.enqueued - stats.written - stats.invalid > _BACKLOG:
+                        writer.wait_flushed(newest - 1, _WAIT_S)
             imu.check(name, tm.imu, tm.imu_frame)
         finally:
             writer.close()
