@@ -17,12 +17,18 @@ from automata.bridges import ros_master
 
 __all__ = ["start"]
 
+log = logging.getLogger(__name__)
+
 
 def start(node: str) -> ModuleType | None:
     """rospy with ``node`` initialised and watched; None when the wait was given up."""
     uri = ros_master.master_uri()
     stderr = [h for h in logging.getLogger().handlers if isinstance(h, logging.StreamHandler)]
-    machine = ros_master.wait(node, uri)
+    try:
+        machine = ros_master.wait(node, uri)
+    except KeyboardInterrupt:  # Ctrl-C before any master came: nothing started, nothing to undo
+        log.info("%s: stopped while waiting for the ROS master at %s", node, uri)
+        return None
     if machine is None:
         return None
     rospy = importlib.import_module("rospy")
