@@ -118,6 +118,7 @@ class Node:
     def __init__(self, argv: Sequence[str], env: Mapping[str, str]) -> None:
         self.argv = list(argv)
         self.lines: deque[str] = deque(maxlen=5000)
+        self._seen = 0  # lines ever read (``lines`` forgets the oldest)
         self._changed = threading.Condition()
         self.proc = subprocess.Popen(
             self.argv,
@@ -135,6 +136,7 @@ class Node:
         for line in self.proc.stdout:
             with self._changed:
                 self.lines.append(line.rstrip("\n"))
+                self._seen += 1
                 self._changed.notify_all()
         with self._changed:
             self._changed.notify_all()
@@ -152,14 +154,24 @@ class Node:
     ) -> re.Match[str]:
         """The first line from ``after`` on that ``pattern`` searches; TimeoutError (with
         the output) after ``timeout`` or once the node has exited without one."""
+        return self.wait_for_lines(pattern, 1, timeout, after=after)[0]
+
+    def wait_for_lines(
+        self, pattern: str, count: int, timeout: float = NODE_START_TIMEOUT_S, *, after: int = 0
+    ) -> list[re.Match[str]]:
+        """The first ``count`` lines from ``after`` on that ``pattern`` searches."""
         regex = re.compile(pattern)
         deadline = time.monotonic() + timeout
         with self._changed:
             while True:
-                for line in list(self.lines)[after:]:
+                first_kept = self._seen - len(self.lines)
+                found = []
+                for line in list(self.lines)[max(0, after - first_kept) :]:
                     match = regex.search(line)
                     if match is not None:
-                        return match
+                        found.append(match)
+                        if len(found) == count:
+                            return found
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or not self._reader.is_alive():
                     why = "exited" if not self._reader.is_alive() else f"nothing in {timeout:g} s"
@@ -169,7 +181,9 @@ class Node:
                 self._changed.wait(remaining)
 
     def mark(self) -> int:
-        return len(self.lines)
+        """A position in the output, for ``wait_for_line(after=...)``."""
+        with self._changed:
+            return self._seen
 
     def stop(self) -> int:
         if self.proc.poll() is None:

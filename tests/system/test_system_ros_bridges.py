@@ -7,6 +7,7 @@ Under CI these must run: a machine without Debian's ROS 1 fails them there (``re
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -54,19 +55,16 @@ def graph(tmp_path: Path, messages: Path) -> Iterator[RosGraph]:
         yield g
 
 
-def _car(directory: Path, world: KinematicWorld, settings: dict[str, str], **wire: Any) -> Any:
+@contextlib.contextmanager
+def _car(
+    directory: Path, world: KinematicWorld, settings: dict[str, str], **wire: Any
+) -> Iterator[Car[KinematicWorld]]:
     """The wire around ``world`` and `automata run` on it with the wire's overrides and
-    ``settings`` (which win); a context manager for (bench, proc)."""
-    import contextlib
-
-    @contextlib.contextmanager
-    def running() -> Iterator[Car[KinematicWorld]]:
-        with WireThread(lambda: Wire(world, directory, car=BENCH.car, **wire)) as bench:
-            overrides = bench.wire.overrides() | settings
-            with RuntimeProcess("run", overrides) as proc:
-                yield Car(bench, world, proc)
-
-    return running()
+    ``settings`` (which win)."""
+    with WireThread(lambda: Wire(world, directory, car=BENCH.car, **wire)) as bench:
+        overrides = bench.wire.overrides() | settings
+        with RuntimeProcess("run", overrides) as proc:
+            yield Car(bench, world, proc)
 
 
 def test_enml_poses_and_urg_scans_drive_the_car_and_a_stalled_enml_stops_it(
@@ -140,10 +138,8 @@ def test_the_runtimes_scans_reach_a_scan_subscriber_with_their_geometry(
         c.proc.wait_for_line(READY_LINE, READY_TIMEOUT_S)
         bridge.wait_for_line(r"lidar topology .* running udp_scan")
         mark = listener.mark()
-        scans = [
-            json.loads(listener.wait_for_line(r"^scan (.*)", EVENT_TIMEOUT_S, after=mark + i)[1])
-            for i in range(3)
-        ]
+        found = listener.wait_for_lines(r"^scan (.*)", 3, EVENT_TIMEOUT_S, after=mark)
+        scans = [json.loads(m[1]) for m in found]
         expected = np.rint(np.asarray(world.ranges_mm(), dtype=float)).astype(int)
     assert len(set(expected.tolist())) > 100  # the room's shape, not a constant
     step = 2 * math.pi / UST.ares
