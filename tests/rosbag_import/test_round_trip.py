@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from automata.bench.fast import run_collection
+from automata.bench.fast.mode import run_collection
 from automata.learn.dataset import Dataset, DatasetConfig, build_dataset
 from automata.learn.metrics import Rmse
 from automata.learn.train import TrainConfig, train, validation_table

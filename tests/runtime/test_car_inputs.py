@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from automata import car_inputs, config
-from automata.bench.lidar_sim import BEAM_ANGLES
+from automata.bench.sim.lidar_sim import BEAM_ANGLES
 from automata.car_inputs import (
     CAR_INPUTS,
     WATCHED,

@@ -32,9 +32,9 @@ from wire_scenarios import (
 )
 
 from automata import config
-from automata.bench.kinematic_world import MAX_RANGE_MM, KinematicWorld
-from automata.bench.wire import READY_LINE, RuntimeProcess, Wire, WireThread, free_udp_port
-from automata.bench.wire_car import Car
+from automata.bench.wire.bench import READY_LINE, RuntimeProcess, Wire, WireThread, free_udp_port
+from automata.bench.wire.car import Car
+from automata.bench.wire.kinematic_world import MAX_RANGE_MM, KinematicWorld
 from firmware_protocol import scip
 
 pytestmark = pytest.mark.system
