@@ -108,3 +108,16 @@ def test_anchors_follow_githubs_rule() -> None:
     assert anchor("The VESC's own timeout") == "the-vescs-own-timeout"
     assert anchor("Operate: logs, systemd, Foxglove") == "operate-logs-systemd-foxglove"
     assert anchor("`lidar.republish` and its cost") == "lidarrepublish-and-its-cost"
+
+
+def test_the_guide_reaches_the_first_drive_within_150_lines() -> None:
+    lines = (ROOT / "docs" / "guide.md").read_text(encoding="utf-8").splitlines()
+    first_drive = lines.index("## 3. First drive")
+    start = lines.index("    sudo systemctl start automata")
+    assert first_drive < start < 150
+
+
+def test_the_readme_stays_short_and_points_to_the_guide() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 180
+    assert "(docs/guide.md#3-first-drive)" in text
