@@ -704,8 +704,9 @@ def _configure_faults(p: argparse.ArgumentParser) -> None:
 
 def _run_faults(args: argparse.Namespace) -> int:
     from automata.bench.faults.matrix import matrix_header, run_matrix
+    from automata.bench.faults.operator import TARGET_SPEED, MatrixSetup
     from automata.bench.faults.report import format_table, to_json
-    from automata.bench.faults.scenarios import FAULTS, TARGET_SPEED, MatrixSetup
+    from automata.bench.faults.scenarios import FAULTS
 
     if args.only == ["list"]:
         for f in FAULTS:

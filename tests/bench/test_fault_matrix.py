@@ -6,7 +6,8 @@ from __future__ import annotations
 import pytest
 
 from automata.bench.faults.matrix import TRACK_FILE, position_start
-from automata.bench.faults.scenarios import FAULTS, Follow
+from automata.bench.faults.operator import Follow
+from automata.bench.faults.scenarios import FAULTS
 from automata.bench.sim.track import (
     STRAIGHT_CURVATURE,
     TURN_CURVATURE,

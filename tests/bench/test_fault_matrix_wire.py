@@ -9,7 +9,8 @@ import pytest
 
 from automata.bench.faults.analysis import Verdict
 from automata.bench.faults.matrix import TRACK_FILE, run_fault
-from automata.bench.faults.scenarios import FAULTS, MatrixSetup
+from automata.bench.faults.operator import MatrixSetup
+from automata.bench.faults.scenarios import FAULTS
 from automata.bench.sim.track import load_track, positions
 from automata.planning.route import load_route
 

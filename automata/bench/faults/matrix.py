@@ -36,14 +36,15 @@ from pathlib import Path
 from automata import config as config_mod
 from automata.bench.faults.analysis import Expect, FaultRow, Goals, Observed, analyse, no_data
 from automata.bench.faults.models import nan_model
-from automata.bench.faults.operator import Run, follow, reach
-from automata.bench.faults.scenarios import (
-    FAULTS,
+from automata.bench.faults.operator import (
     FIRMWARE_DEFAULT,
-    Fault,
     MatrixSetup,
+    Run,
     VescSetting,
+    follow,
+    reach,
 )
+from automata.bench.faults.scenarios import FAULTS, Fault
 from automata.bench.sim.simulator import SimConfig, Simulator
 from automata.bench.sim.terrain import backyard
 from automata.bench.sim.track import Position, Track, load_track, positions

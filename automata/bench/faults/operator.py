@@ -2,6 +2,9 @@
 them (``Run``: start the process, wait for it, press and release the deadman), and what the
 script does after each kind of fault (``FLOWS``, one per ``scenarios.Follow``): hold the fault,
 restore it, restart the process as systemd would, press again, watch the car resume or refuse.
+What every run shares (``MatrixSetup``, the VESC settings) is the script's too; a fault is what
+it reads of ``scenarios.Fault`` (``FaultPlan``), so the scenarios build on the script and not
+the other way round.
 
 Every wait is on the wire's events (``Car.wait``) or the process's status (its
 ``--status-file``, never its log's text) with a bound.
@@ -12,21 +15,87 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final, Literal, Protocol
 
 from automata.bench.faults.analysis import Expect
-from automata.bench.faults.scenarios import FAULT_HOLD_S, Follow
 from automata.bench.sim.track import Position
 from automata.bench.wire.bench import STOP_TIMEOUT_S, RuntimeProcess, Wire
 from automata.bench.wire.car import Car, CarError, ProcessExited, WaitTimeout, stopped
 from automata.bench.wire.devices.fake_heartbeat import FakeHeartbeat
 from automata.bench.wire.devices.fake_joystick import FakeJoystick
+from automata.bench.wire.devices.fake_vesc import TIMEOUT_S as VESC_DEFAULT_TIMEOUT_S
 from automata.bench.wire.sim_world import SimWorld
-from automata.config import Config
+from automata.config import Config, VescConfig
+from automata.protocols.vesc import MAX_FIRMWARE_TIMEOUT_S
 
-if TYPE_CHECKING:
-    from automata.bench.faults.scenarios import Fault, MatrixSetup
+TARGET_SPEED = 2.5  # m/s: the issue's speed for the matrix
+# How the faults are held and the operator acts.
+FAULT_HOLD_S = 3.0  # the input comes back this long after the fault
+
+
+class Follow(Enum):
+    """What the operator's script does after a fault's injection (``operator.FLOWS``)."""
+
+    STOP = "stop"  # hold, restore the input, press again if the link went, watch it resume
+    RESTART = "restart"  # systemd starts the killed process again; the operator presses
+    SILENT = "silent"  # the VESC is gone: its firmware stops the car; replugged, drive on
+    WATCH = "watch"  # nothing to restore: watch the car drive on (the NaN model)
+    REFUSE = "refuse"  # the restarted process must refuse its model
+
+
+@dataclass(frozen=True, slots=True)
+class VescSetting:
+    """The fake VESC's app configuration: command timeout and its brake current."""
+
+    label: str
+    timeout_s: float
+    brake_current_a: float
+
+
+# The firmware's defaults (PROTOCOLS.md): the car runs on for 1 s, then coasts.
+FIRMWARE_DEFAULT = VescSetting("fw default 1000 ms, 0 A", VESC_DEFAULT_TIMEOUT_S, 0.0)
+# What the car should have: the longest timeout the driver accepts without a warning, braking
+# with the current the driver itself stops with (vesc.brake_current_a).
+RECOMMENDED = VescSetting(
+    f"{MAX_FIRMWARE_TIMEOUT_S * 1e3:.0f} ms, {VescConfig().brake_current_a:g} A",
+    MAX_FIRMWARE_TIMEOUT_S,
+    VescConfig().brake_current_a,
+)
+
+
+class FaultPlan(Protocol):
+    """What the script reads of a fault (``scenarios.Fault`` is one)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def expect(self) -> Expect: ...
+    @property
+    def restore(self) -> Callable[[Run], int] | None: ...
+    @property
+    def operator(self) -> bool: ...
+    @property
+    def link(self) -> Literal["joystick", "heartbeat"]: ...
+    @property
+    def vesc(self) -> VescSetting | None: ...
+    @property
+    def follow(self) -> Follow: ...
+    @property
+    def max_age(self) -> Callable[[Config], float | None]: ...
+
+
+@dataclass(frozen=True, slots=True)
+class MatrixSetup:
+    """What every run shares."""
+
+    model: Path  # the learned model the car drives with
+    out: Path  # run directories, built models, logs
+    target_speed: float = TARGET_SPEED
+    seed: int = 0
+    recommended: VescSetting = field(default_factory=lambda: RECOMMENDED)
+
 
 CRUISE_FRACTION = 0.9  # of the target: a command this fast means the car is cruising
 # ... and at the injection point it must still be driving at least this fraction of it (a car
@@ -54,7 +123,7 @@ class Run:
     """One fault run in progress: the mocked car, the process(es), and what was seen."""
 
     setup: MatrixSetup
-    fault: Fault
+    fault: FaultPlan
     position: Position
     cfg: Config
     overrides: dict[str, str]

@@ -1,6 +1,6 @@
 """The fault matrix's scenarios, as data: each fault, how it is injected and restored, what must
 happen (``Expect``), the input age that bounds the reaction, and the flow the operator's script
-follows after it (``Follow``); the VESC settings the matrix drives with.
+follows after it (``operator.Follow``).
 
 The injections act on the mocked car of a ``Run`` (``automata.bench.faults.operator``).
 """
@@ -9,57 +9,25 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
-from enum import Enum
+from dataclasses import dataclass
 from functools import partial
-from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from automata.bench.faults.analysis import Expect
 from automata.bench.faults.models import garbage_model
+from automata.bench.faults.operator import (
+    FAULT_HOLD_S,
+    FIRMWARE_DEFAULT,
+    Follow,
+    Run,
+    VescSetting,
+)
 from automata.bench.wire.car import CarError
-from automata.bench.wire.devices.fake_vesc import TIMEOUT_S as VESC_DEFAULT_TIMEOUT_S
-from automata.config import Config, VescConfig
-from automata.protocols.vesc import MAX_FIRMWARE_TIMEOUT_S
+from automata.config import Config
 
-if TYPE_CHECKING:
-    from automata.bench.faults.operator import Run
-
-TARGET_SPEED = 2.5  # m/s: the issue's speed for the matrix
-FAULT_HOLD_S = 3.0  # the input comes back this long after the fault
 ESTOP_TAP_S = 0.010  # the issue's e-stop tap
 POSE_LAG_S = 0.300  # the issue's lagging localizer
 IMU_GARBAGE_BYTES = 256  # random bytes at the start of the IMU garbage, then corrupt frames
-
-
-class Follow(Enum):
-    """What the operator's script does after a fault's injection (``operator.FLOWS``)."""
-
-    STOP = "stop"  # hold, restore the input, press again if the link went, watch it resume
-    RESTART = "restart"  # systemd starts the killed process again; the operator presses
-    SILENT = "silent"  # the VESC is gone: its firmware stops the car; replugged, drive on
-    WATCH = "watch"  # nothing to restore: watch the car drive on (the NaN model)
-    REFUSE = "refuse"  # the restarted process must refuse its model
-
-
-@dataclass(frozen=True, slots=True)
-class VescSetting:
-    """The fake VESC's app configuration: command timeout and its brake current."""
-
-    label: str
-    timeout_s: float
-    brake_current_a: float
-
-
-# The firmware's defaults (PROTOCOLS.md): the car runs on for 1 s, then coasts.
-FIRMWARE_DEFAULT = VescSetting("fw default 1000 ms, 0 A", VESC_DEFAULT_TIMEOUT_S, 0.0)
-# What the car should have: the longest timeout the driver accepts without a warning, braking
-# with the current the driver itself stops with (vesc.brake_current_a).
-RECOMMENDED = VescSetting(
-    f"{MAX_FIRMWARE_TIMEOUT_S * 1e3:.0f} ms, {VescConfig().brake_current_a:g} A",
-    MAX_FIRMWARE_TIMEOUT_S,
-    VescConfig().brake_current_a,
-)
 
 
 @dataclass(frozen=True)
@@ -78,17 +46,6 @@ class Fault:
     link: Literal["joystick", "heartbeat"] = "joystick"
     vesc: VescSetting | None = None  # None: the car's recommended setting
     follow: Follow = Follow.STOP  # what the operator's script does after the injection
-
-
-@dataclass(frozen=True, slots=True)
-class MatrixSetup:
-    """What every run shares."""
-
-    model: Path  # the learned model the car drives with
-    out: Path  # run directories, built models, logs
-    target_speed: float = TARGET_SPEED
-    seed: int = 0
-    recommended: VescSetting = field(default_factory=lambda: RECOMMENDED)
 
 
 def _call(get: Callable[[Run], Callable[[], object]]) -> Callable[[Run], int]:
