@@ -2,7 +2,7 @@
 
     python benchmarks/code_shape.py [--top N] [--json] [ROOT]
 
-Issue 13's figures: a function past ~60 lines is doing several things, and a driver that is
+Why these figures: a function past ~60 lines is doing several things, and a driver that is
 more than I/O has protocol logic in the wrong room. Lines are the source lines of a function
 from its ``def`` to its last statement, docstring included; a driver's are its file's lines.
 Run it on two checkouts (``git worktree add``) to compare before and after.

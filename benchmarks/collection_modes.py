@@ -4,9 +4,10 @@
                                                     [--train-seed S] [--latency S|auto ...]
 
 Collects the experiment's 30 simulated minutes on the walled backyard twice, with
-``drive: random`` and with ``drive: route``, and in the wall-free field (the models before
-issue 12), all seed 0 as ``automata bench experiment``; also random with its speeds drawn
-from 1.0 m/s (``collect_speed_min``), 60 minutes of random, and both. Trains the learned
+``drive: random`` and with ``drive: route``, and in the wall-free field (where the first
+shipped models were collected), all seed 0 as ``automata bench experiment``; also random with
+its speeds drawn from 1.0 m/s (``collect_speed_min``), 60 minutes of random, and both. Trains
+the learned
 model on each, on the two walled 30-minute ones together, and on the route's data for 100
 epochs; and drives each N seeded laps at 2.0-2.5 m/s (where the controllers differ), with
 the baseline on the same laps. Prints every failure per speed (a turn failed twice in a lap

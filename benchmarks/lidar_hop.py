@@ -1,5 +1,5 @@
 """The LiDAR's two topologies over the fakes: from the sensor sending a scan to the scan being
-the control step's (the runtime's LiDAR topic), in the same run, p50/p99 (issue 16).
+the control step's (the runtime's LiDAR topic), in the same run, p50/p99.
 
     .venv/bin/python benchmarks/lidar_hop.py [--seconds N] [--json]
 

@@ -21,7 +21,7 @@ arc plus a perturbation, checked against the scan). For each mode:
 before a change, e.g. ``git worktree add /tmp/before main``), alternating with this tree, and
 prints the ratio: the machine is shared, so only figures from one run compare.
 
-Figures, not a test. Issue 14's target: <= 15 % of one core in run mode, recording on.
+Figures, not a test. The target: <= 15 % of one core in run mode, recording on.
 """
 
 from __future__ import annotations

@@ -48,7 +48,7 @@ viewer's CPU is on another computer). It prints both and the step p99, jitter p9
 the second as a ratio of the first's. The client runs in a process of its own (this one runs
 the fakes, whose timing its Python must not disturb), on the same 2 cores.
 
-Figures, not a test. Targets on this 2-core machine (issue 14): IMU -> command p50 <= 1 ms
+Figures, not a test. Targets on this 2-core machine: IMU -> command p50 <= 1 ms
 and p99 <= 2 ms, quiet and under the hog; step p99 <= 1.25 ms; jitter p99 <= 1 ms under the
 hog. With --json: one JSON object (this checkout's figures; ``before_`` keys with --before).
 """

@@ -3,8 +3,8 @@
     python3 -m automata.bridges.lidar [--config /etc/automata/car.yaml] [--topic scan]
         [--frame laser]
 
-Which way the scans go follows the ``lidar`` section the runtime reads (README, "The LiDAR: who
-owns it"), so the two sides cannot disagree on a port or on the scan's steps:
+Which way the scans go follows the ``lidar`` section the runtime reads (docs/lidar.md), so the
+two sides cannot disagree on a port or on the scan's steps:
 
 - ``lidar.transport: tcp`` with ``lidar.republish``: the runtime owns the sensor; this node
   receives its copies on the republish address and publishes them on ``/scan``

@@ -1,4 +1,4 @@
-"""The pure conversions of issue 16's two LiDAR topologies.
+"""The pure conversions of the two LiDAR topologies (docs/lidar.md).
 
 The Hokuyo is taken to serve one client at a time (unconfirmed: firmware_protocol/
 PROTOCOLS-scip.md), so one process owns it and the other gets its scans:

@@ -1,4 +1,4 @@
-# The hall 5-turn track of the bench's harder unseen test (issue 12, part 5): this project's own
+# The hall 5-turn track of the bench's harder unseen test: this project's own
 # design. A sealed concrete floor (cement, as on the backyard's patio) with patches of wet tile
 # (automata/bench/sim/terrain.py, HALL and MATERIALS["wet_tile"]) under T2 and T4: smooth, so the
 # IMU reads easy ground, but slippery, so the car turns much less than commanded there.

@@ -14,7 +14,7 @@
    setting, every lap seeded (``lap_seed``); the laps are spread over ``workers`` processes.
    Lap k of a setting has the same seed and terrain for every controller, so the controllers
    are compared on the same ground and the same noise.
-4. The harder unseen track (``hall``, issue 12 part 5; off with ``hall=False``): concrete with
+4. The harder unseen track (``hall``; off with ``hall=False``): concrete with
    wet tile under two turns, smooth but slippery, so the IMU reads easy ground where the car
    turns least. Driven with ``hall_modes`` and the backyard models at ``hall_speeds``; then
    ``hall_collect_minutes`` of ``drive: route`` collection on that track itself train its own
@@ -118,14 +118,9 @@ class ExperimentConfig:
     # Where the training data are collected: a track, between its walls as a user must,
     # driven by ``collect_drive`` (random: the paper's uniform (v, c) with the collision check
     # and the geofence; route: the baseline at random speeds with curvature perturbations);
-    # None, the endless wall-free field with the random driver (the models shipped before
-    # issue 12). Random on the walled backyard trained the best of the four first tried
-    # (seed 0, 30 minutes, 5 laps at each of 2.0-2.5 m/s, every failure counted): 25 failures,
-    # against 32 for route and random mixed, 33 for route trained 100 epochs and 39 for route.
-    # At 2026-12-21's code the same gives 35, and drawing the speeds from 1.0 m/s
-    # (``collect_speed_min``) 19, steadier over training seeds (benchmarks/collection_modes.py);
-    # the whole experiment with 60 minutes from 1.0 m/s was better on the backyard (92.1 %
-    # against 90.6 %) and worse on the hall, so the defaults stay (README, "The experiment").
+    # None, the endless wall-free field with the random driver. Why random on the walled
+    # backyard, from 0 m/s, for 30 minutes: docs/experiments.md, "How the collection was
+    # chosen (the scouting)" (benchmarks/collection_modes.py measures the alternatives).
     collect_track: TrackName | None = "backyard"
     collect_drive: CollectDrive = "random"
     # The collection's lowest random speed, m/s (collect.speed_min; None: the bench config's,

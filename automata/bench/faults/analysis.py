@@ -19,7 +19,7 @@ The figures:
   that silences the wire, once it speaks again after ``SILENCE_GAP_S`` of silence);
 - **firmware stop**: for a silent wire, when the fake VESC's own timeout took over.
 
-The goals (issue 11), each judged PASS, MISS or n/a:
+The goals, each judged PASS, MISS or n/a:
 - ``decel``: the first decelerating command within the input's max age + ``DECEL_MARGIN_S``;
 - ``zero``: the zero command within a further v / max_decel + ``ZERO_MARGIN_S`` past the
   decel goal, v the highest speed commanded from the fault to the zero command (a slow-down

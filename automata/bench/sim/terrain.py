@@ -160,7 +160,7 @@ HALL = TerrainLayout(
     covers=(),
     bounds=(-1.5, -1.5, 8.5, 7.5),
 )
-"""The harder unseen terrain (issue 12): sealed concrete with wet tile where two turns are."""
+"""The harder unseen terrain: sealed concrete with wet tile where two turns are."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)

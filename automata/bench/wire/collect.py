@@ -1,7 +1,7 @@
 """`automata collect` with an automatic drive: the real process between the simulated walls.
 
-The wire bench's check of the collect drives (issue 12's goal: ten minutes of ``drive: random``
-and of ``drive: route`` without touching a wall). The real `automata collect` process drives
+The wire bench's check of the collect drives (the goal: ten minutes of ``drive: random`` and
+of ``drive: route`` without touching a wall). The real `automata collect` process drives
 the simulated car on a walled track through the fake devices (VN-100 and VESC on ptys, the
 Hokuyo on TCP with the simulator's scans, LOC2 poses over UDP) for ``minutes`` of wall time,
 on the process's own clock; the report counts every wall the body touched (the simulator
