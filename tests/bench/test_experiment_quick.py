@@ -27,6 +27,11 @@ from automata.cli import main
 from automata.config import CarConfig, ControllerConfig, ImuConfig
 from automata.control.ikd import IkdPolicy
 
+# The module's fixture runs the whole experiment once, small (collection, two training seeds
+# and the held-out drive, the ensemble, the hall's own model, every controller's laps): about a
+# minute on a quiet 2-core machine, so the suite's 120 s per test is too tight beside a load.
+pytestmark = pytest.mark.timeout(360)
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
