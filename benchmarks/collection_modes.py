@@ -40,7 +40,7 @@ from automata.bench.experiment import (
 from automata.bench.fast import CollectDrive, LapSpec, TrackName
 from automata.bench.track import CORRIDOR_WIDTH
 from automata.control.ikd import Mode
-from automata.control.latency import estimate_latency
+from automata.latency import estimate_latency
 from automata.learn.dataset import DatasetConfig, read_sessions
 
 SPEEDS = (2.0, 2.1, 2.2, 2.3, 2.4, 2.5)

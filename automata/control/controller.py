@@ -23,13 +23,13 @@ from typing import Any
 from automata.config import Config, route_file
 from automata.control.ikd import IkdPolicy
 from automata.control.imu_window import ImuWindow
-from automata.control.latency import ModelLatency, read_model_latency
 from automata.control.step import StepInputs, StepResult
 from automata.control.supervisor import (
     Supervisor,
     SupervisorInputs,
     monitored_inputs,
 )
+from automata.latency import ModelLatency, read_model_latency
 from automata.messages import ImuSample, Pose, Scan
 from automata.planning.baseline import Baseline, BaselineDecision
 from automata.planning.lidar_blind import LidarBlindness

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from automata.control.ikd import PolicyOutput
-from automata.control.latency import ModelLatency
 from automata.control.supervisor import SupervisorOutput
+from automata.latency import ModelLatency
 from automata.messages import ImuSample, JoystickState, Odometry, OperatorHeartbeat, Pose, Scan
 from automata.planning.baseline import BaselineDecision
 from automata.planning.route import Progress

@@ -21,11 +21,11 @@ from typing import Any
 from automata.ackermann import Ackermann
 from automata.config import Config, JoystickConfig, route_file
 from automata.control.collect_status import CollectCounters, CollectResult, CollectStatus
-from automata.control.latency import ModelLatency
 from automata.control.random_collector import RandomCollector, RandomDriver
 from automata.control.route_collector import RouteCollector
 from automata.control.step import StepInputs, StepResult
 from automata.control.supervisor import Supervisor, SupervisorInputs, monitored_inputs
+from automata.latency import ModelLatency
 from automata.messages import STOP, Command, ImuSample, JoystickState, Pose, Scan
 from automata.planning.baseline import BaselineDecision
 from automata.planning.lidar_blind import LidarBlindness

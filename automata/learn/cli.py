@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from automata import exit_codes
-from automata.control.latency import LatencyError, estimate_latency
+from automata.latency import LatencyError, estimate_latency
 from automata.learn.dataset import (
     Dataset,
     DatasetConfig,

@@ -33,8 +33,8 @@ import numpy.typing as npt
 
 from automata.config import SupervisorConfig
 from automata.control.imu_window import DEFAULT_MAX_GAP_PERIODS
-from automata.control.latency import LatencyEstimate, MotionLog
 from automata.control.sampled_signal import SampledSignal
+from automata.latency import LatencyEstimate, MotionLog
 from automata.learn.errors import DataError
 from automata.messages import Command, ImuSample, Odometry
 from automata.model_contract import IMU_CHANNELS, IMU_WINDOW, IMU_WINDOW_RATE_HZ

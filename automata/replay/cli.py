@@ -23,7 +23,7 @@ from typing import Any, Final
 
 from automata import config as config_mod
 from automata import exit_codes
-from automata.control.latency import LatencyError, estimate_latency, read_model_latency
+from automata.latency import LatencyError, estimate_latency, read_model_latency
 from automata.replay.replayer import Replay, ReplayError, replace_latency, replay
 from automata.replay.summary import (
     CSV_FIELDS,

@@ -46,9 +46,9 @@ from automata import config as config_mod
 from automata.config import Config, ConfigError
 from automata.control.controller import Controller
 from automata.control.ikd import IkdError, model_kind
-from automata.control.latency import MAX_IMU_GAP_S, MAX_ODOM_GAP_S, MotionLog
 from automata.control.sampled_signal import SampledSignal
 from automata.control.step import StepInputs, StepResult
+from automata.latency import MAX_IMU_GAP_S, MAX_ODOM_GAP_S, MotionLog
 from automata.messages import Command, ImuSample, JoystickState, Odometry, Pose, Scan
 from automata.planning.route import Route, RouteError
 from automata.record import schema

@@ -11,14 +11,14 @@ import asyncio
 import logging
 
 from automata.config import Config
-from automata.control.latency import (
+from automata.drivers.car_devices import CarDevices
+from automata.latency import (
     LatencyError,
     ModelLatency,
     MotionHistory,
     MotionLog,
     estimate_latency,
 )
-from automata.drivers.car_devices import CarDevices
 
 log = logging.getLogger("automata.runtime")  # the process's lines, one logger name as before
 

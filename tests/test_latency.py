@@ -17,7 +17,7 @@ import numpy.typing as npt
 import pytest
 
 from automata import model_contract as mi
-from automata.control.latency import (
+from automata.latency import (
     BLOCK_S,
     LatencyError,
     ModelLatency,
