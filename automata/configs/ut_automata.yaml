@@ -136,7 +136,7 @@ status:
   latency_window: 400       # control steps for the step p50/p99: 10 s at 40 Hz
 
 viz:
-  enabled: false            # the live Foxglove view; true to watch the car (README: ssh tunnel)
+  enabled: false            # the live Foxglove view; true to watch the car (docs/guide.md: ssh tunnel)
   host: 127.0.0.1           # loopback: anything else lets anyone on the car's network watch
   port: 8765                # Foxglove's default; 0: any free port (logged at start)
   scan_hz: 10.0             # scans a second a viewer gets: plenty for a person

@@ -19,8 +19,8 @@ from typing import Any, Protocol
 from automata.car_inputs import CAR_INPUTS, CarInput, TableMismatch
 from automata.car_inputs import StepInputs as StepInputs  # the step's inputs, beside their table
 from automata.control.ikd import PolicyOutput
-from automata.control.latency import ModelLatency
 from automata.control.supervisor import SupervisorOutput
+from automata.latency import ModelLatency
 from automata.messages import ImuSample, Pose, Scan
 from automata.planning.baseline import BaselineDecision
 from automata.planning.route import Progress

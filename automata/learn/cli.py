@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Final, Literal
 
 from automata import exit_codes
-from automata.control.latency import LatencyError, estimate_latency
+from automata.latency import LatencyError, estimate_latency
 from automata.learn.dataset import (
     Dataset,
     DatasetConfig,
@@ -153,7 +153,7 @@ def _dataset_options(parser: argparse.ArgumentParser) -> None:
         "of commanded and measured speed and yaw rate), print it with its spread and use it "
         "(train also writes it in the card and the model's metadata). The estimate includes "
         "part of the car's lag behind its dead time: a model trained at the dead time drives "
-        "better (README, 'Train a model')",
+        "better (docs/guide.md, 'Train a model')",
     )
     parser.add_argument(
         "--min-speed",
