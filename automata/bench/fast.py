@@ -34,6 +34,7 @@ from automata.bench.failures import Failure
 from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import BACKYARD, HALL, INDOOR, Terrain, TerrainLayout
 from automata.bench.track import TRACKS_DIR, Track, load_track
+from automata.bench.wheel_slip import WheelSlipParams
 from automata.config import Config, with_target_speed
 from automata.control.collect_status import CollectCounters
 from automata.control.controller import Controller
@@ -409,6 +410,8 @@ def run_collection(
     track: TrackName | None = None,
     corridor_width: float = 1.0,
     carrot_distance: float | None = None,
+    wheel_slip: WheelSlipParams | None = None,
+    on_odometry: Callable[[Simulator], None] | None = None,
 ) -> CollectionResult:
     """The paper's data collection: ``minutes`` of ``drive`` through the runtime's collect step.
 
@@ -427,7 +430,9 @@ def run_collection(
     computed for the collision checks but not recorded: the training box does not read them
     and they would be most of the file. ``prefix`` starts the file names (the training box
     orders sessions by name). ``progress`` is called with the simulated seconds done, about
-    once a second of them.
+    once a second of them. ``wheel_slip`` lets the reported wheels slip (``SimConfig``; off,
+    as the shipped models' data were recorded); ``on_odometry`` is called with the simulator at
+    every odometry reading, e.g. to log the true ground speed beside the recording.
     """
     cfg = collection_config(
         base or bench_config(),
@@ -449,6 +454,8 @@ def run_collection(
         sim_cfg = SimConfig(jitter_per_lap=False, stuck_seconds=COLLECT_STUCK_S)
         terrain = terrain_for(setup.layout, terrain_seed, 0)
         route = route_for(setup.route_file)
+    if wheel_slip is not None:
+        sim_cfg = replace(sim_cfg, wheel_slip=wheel_slip)
     schedule = Schedule.of(cfg, sim_cfg)
     if walls is None:
         # As the shipped models' data were made: the simulator's own default car.
@@ -493,6 +500,8 @@ def run_collection(
             if due_odom:
                 odom = sim.odometry()  # stamped now, as the pose
                 assembly.record(schema.TOPIC_ODOM, odom)
+                if on_odometry is not None:
+                    on_odometry(sim)
             if due_pose:
                 pose = sim.pose()
                 assembly.pose(pose)

@@ -8,7 +8,9 @@ step, as the runtime would receive them at that instant:
 - ``imu_samples()``: the VN-100 samples (200 Hz) produced since the last call;
 - ``scan()``: one LiDAR sweep from the current pose (call it at 40 Hz, the sensor's rate);
 - ``pose()``: the localization estimate, true pose + slowly wandering error (40 Hz);
-- ``odometry()``: VESC telemetry from the motor state (speed = wheel speed).
+- ``odometry()``: VESC telemetry from the motor state (speed = wheel speed; with
+  ``SimConfig.wheel_slip`` the wheels also slip with the torque on the ground under them,
+  ``wheel_slip.py``: a sensor effect that never moves the car).
 
 With a track, each step checks for a failure (a wall touched, or stuck); a failure is blamed
 on the nearest turn, recorded, and (``auto_restart``) the car is put back on the path after
@@ -34,6 +36,7 @@ from automata.bench.imu_synth import ImuParams, ImuSynth
 from automata.bench.lidar_sim import BEAM_ANGLES, LidarSim
 from automata.bench.terrain import Ground, Terrain
 from automata.bench.track import PathLocation, Track
+from automata.bench.wheel_slip import WheelSlip, WheelSlipParams
 from automata.config import CarConfig
 from automata.messages import Command, ImuSample, Odometry, Pose, Scan
 
@@ -68,6 +71,9 @@ class SimConfig:
     imu: bool = True  # synthesise IMU samples (off: faster when nothing reads them)
     v_in: float = 12.0  # battery voltage, V
     amps_per_accel: float = 3.0  # motor current per m/s^2 asked of the wheels, A
+    # The reported wheel speed's dynamic slip (wheel_slip.py). Off by default: the shipped
+    # models' data were recorded without it, and the collection reads the wheel speed.
+    wheel_slip: WheelSlipParams | None = None
 
 
 class Simulator:
@@ -138,6 +144,8 @@ class Simulator:
         self._pose_err = [0.0, 0.0, 0.0]
         self._pose_seq = 0
         self._tacho = 0.0
+        self._slip = None if cfg.wheel_slip is None else WheelSlip(cfg.wheel_slip, self._h)
+        self._wheel_reading = 0.0  # what the odometry reports, m/s (with the slip on)
         self.failures: list[Failure] = []
 
         if start is None:
@@ -209,6 +217,7 @@ class Simulator:
         s = self.state
         terrain = self.terrain
         queue = self._queue
+        slip = self._slip
         for _ in range(n):
             # A command acts from the first physics step that starts at or after it is due.
             while queue and queue[0][0] <= self._now_ns:
@@ -222,7 +231,11 @@ class Simulator:
             self._bump_k += 1
             g = terrain.at(s.x, s.y)
             s = advance(s, car, self._speed_cmd, self._steer_cmd, g, h, noise, self._brake_cmd)
-            self._tacho += abs(s.wheel_speed) * h
+            if slip is None:
+                self._tacho += abs(s.wheel_speed) * h
+            else:
+                self._wheel_reading = slip.reading(s, g)
+                self._tacho += abs(self._wheel_reading) * h
             if self.config.imu and self._tick % self._imu_every == 0:
                 t_sensor = self._now_ns - self.config.start_ns + _IMU_BOOTED_NS
                 self._imu_out.append(self._imu.sample(self._now_ns, t_sensor, s, g))
@@ -265,6 +278,9 @@ class Simulator:
         self._speed_cmd = 0.0
         self._steer_cmd = 0.0
         self._brake_cmd = None
+        self._wheel_reading = 0.0
+        if self._slip is not None:
+            self._slip.reset()
         if self.track is not None:
             self._follow(self.track, x, y, jumped=True)
         if self._monitor is not None:
@@ -309,10 +325,10 @@ class Simulator:
 
     def odometry(self) -> Odometry:
         """VESC telemetry now: ERPM = gain * wheel speed + offset (the odometry's inverse), or 0
-        at rest."""
+        at rest. The wheel speed is the slipping wheels' with ``SimConfig.wheel_slip``."""
         cc = self._car_config
         s = self.state
-        w = s.wheel_speed
+        w = s.wheel_speed if self._slip is None else self._wheel_reading
         # A wheel at rest reads 0 ERPM (not the offset), as the real VESC's does.
         erpm = 0.0 if w == 0.0 else cc.speed_to_erpm_gain * w + cc.speed_to_erpm_offset
         current = self.config.amps_per_accel * s.drive_accel
