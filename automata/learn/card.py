@@ -56,6 +56,18 @@ def _latency_text(data: dict[str, Any]) -> str:
     )
 
 
+def _ground_truth_text(data: dict[str, Any]) -> str:
+    gt = data.get("ground_truth") or {"method": data["config"].get("ground_truth", "odometry")}
+    if gt.get("method") != "fused":
+        return "the wheel odometry"
+    return (
+        "the wheels fused with the poses and the IMU (forward-backward smoother): "
+        f"{gt.get('wheel_used', '?')} wheel readings, {gt.get('wheel_inflated', '?')} of them "
+        f"down-weighted for disagreeing; {gt.get('pose_speeds', '?')} pose speeds, "
+        f"{gt.get('imu_gaps', '?')} IMU gaps"
+    )
+
+
 def _calibration_rows(cal: dict[str, Any] | None) -> list[str]:
     """The ensemble's calibration: predicted std against the real error of the mean."""
     if not cal:
@@ -116,6 +128,7 @@ def render_markdown(card: dict[str, Any]) -> str:
         "commands",
         f"- latency shift {data['config']['latency_s']} s ({_latency_text(data)}); "
         f"|v_r| >= {data['config']['min_speed']} m/s",
+        f"- v_r from {_ground_truth_text(data)}",
         "",
         "| source | sha256 | bytes |",
         "|---|---|---:|",

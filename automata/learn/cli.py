@@ -17,6 +17,7 @@ from typing import Any, Final, Literal
 from automata import exit_codes
 from automata.control.latency import LatencyError, estimate_latency
 from automata.learn.dataset import (
+    GROUND_TRUTHS,
     Dataset,
     DatasetConfig,
     build_dataset,
@@ -170,6 +171,16 @@ def _dataset_options(parser: argparse.ArgumentParser) -> None:
         help="length of the train/validation split blocks",
     )
     parser.add_argument("--val-fraction", type=float, default=d.val_fraction)
+    parser.add_argument(
+        "--ground-truth",
+        choices=GROUND_TRUTHS,
+        default=d.ground_truth,
+        help=f"where the achieved speed v_r comes from (default {d.ground_truth}): the wheel "
+        "odometry, or 'fused': the wheels, the localization poses and the IMU smoothed over "
+        "both sides of each sample in time, so wheel spin or lock does not teach the model "
+        "the car went faster or slower than it did (needs /pose in the recordings; written "
+        "in the card)",
+    )
 
 
 def _latency_arg(text: str) -> float | str:
@@ -188,6 +199,7 @@ def _dataset_config(args: argparse.Namespace, latency_s: float | None = None) ->
         min_speed=args.min_speed,
         block_s=args.block,
         val_fraction=args.val_fraction,
+        ground_truth=args.ground_truth,
     )
 
 
@@ -196,7 +208,7 @@ def _load_dataset(args: argparse.Namespace, split: Literal["blocks", "none"]) ->
     from the same recordings (read once), which is printed with its spread."""
     if args.latency != AUTO:
         return build_dataset(args.data, _dataset_config(args), split=split)
-    signals = read_sessions(args.data)
+    signals = read_sessions(args.data, poses=args.ground_truth == "fused")
     try:
         est = estimate_latency([s.motion_log() for s in signals])
     except LatencyError as e:

@@ -5,7 +5,9 @@ For every command k sent at time t_k (``/command/final``) and held until the nex
 - (v_c, c_c) is that command: the label;
 - the motion it produced is measured over the command's interval shifted by the system
   latency L, [t_k + L, t_{k+1} + L]: v_r is the time average of the wheel-odometry speed
-  (``/odom``) and omega_r the time average of the yaw rate left-positive, which is -gyro_z
+  (``/odom``; with ``ground_truth: fused``, of the ground speed smoothed from the wheels, the
+  poses ``/pose`` and the IMU, ``ground_truth.py``, at the same odometry instants) and
+  omega_r the time average of the yaw rate left-positive, which is -gyro_z
   because the VN-100 body frame has z down. Both signals are linearly interpolated between
   samples and integrated exactly. c_r = omega_r / v_r, the ratio of the averages: heading
   change over distance travelled, the curvature of the path actually driven in the interval;
@@ -36,13 +38,17 @@ from automata.control.imu_window import DEFAULT_MAX_GAP_PERIODS
 from automata.control.latency import LatencyEstimate, MotionLog
 from automata.control.sampled_signal import SampledSignal
 from automata.learn.errors import DataError
-from automata.messages import Command, ImuSample, Odometry
+from automata.learn.ground_truth import FusedSpeed, GroundTruthError, fuse_speed
+from automata.messages import Command, ImuSample, Odometry, Pose
 from automata.model_contract import IMU_CHANNELS, IMU_WINDOW, IMU_WINDOW_RATE_HZ
 from automata.record.errors import RecordError
 from automata.record.reader import RecordingInfo, RecordingReader, sessions
-from automata.record.schema import TOPIC_COMMAND_FINAL, TOPIC_IMU, TOPIC_ODOM
+from automata.record.schema import TOPIC_COMMAND_FINAL, TOPIC_IMU, TOPIC_ODOM, TOPIC_POSE
 
 DATASET_VERSION: Final = "1"
+
+GroundTruth = Literal["odometry", "fused"]
+GROUND_TRUTHS: Final[tuple[GroundTruth, ...]] = ("odometry", "fused")
 
 F32 = npt.NDArray[np.float32]
 I64 = npt.NDArray[np.int64]
@@ -91,9 +97,19 @@ class DatasetConfig:
     val_fraction: float = 0.2
     # IMU window (0.5 s) + latency + one command interval, rounded up.
     guard_s: float = 1.0
+    # Where v_r comes from: the wheels' speed, or the wheels fused with the poses and the IMU
+    # (ground_truth.py). Only "fused" enters the content hash: odometry's hash is the old one.
+    ground_truth: GroundTruth = "odometry"
 
     def __post_init__(self) -> None:
+        if self.ground_truth not in GROUND_TRUTHS:
+            raise ValueError(
+                f"ground_truth: must be one of {', '.join(GROUND_TRUTHS)}, "
+                f"got {self.ground_truth!r}"
+            )
         for f in dataclasses.fields(self):
+            if f.name == "ground_truth":
+                continue
             value = getattr(self, f.name)
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{f.name}: must be a finite number >= 0, got {value!r}")
@@ -131,6 +147,8 @@ class Dataset:
     content_hash: str = field(default="")
     # The latency the motion was shifted by and where it came from (``latency_record``).
     latency: dict[str, Any] = field(default_factory=dict)
+    # How v_r was made: the method and, when fused, how the smoother used the sensors.
+    ground_truth: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.desired.shape[0])
@@ -156,6 +174,7 @@ class Dataset:
             "rules": dict(RULES),
             "config": dataclasses.asdict(self.config),
             "latency": dict(self.latency) or latency_record(self.config.latency_s),
+            "ground_truth": dict(self.ground_truth) or {"method": self.config.ground_truth},
             "imu_channels": list(IMU_CHANNELS),
             "imu_rate_hz": IMU_WINDOW_RATE_HZ,
             "sources": [dataclasses.asdict(s) for s in self.sources],
@@ -180,7 +199,10 @@ def content_hash(
     """sha256 over the sample arrays, the split and the rules' parameters."""
     h = hashlib.sha256()
     h.update(f"automata.dataset/{DATASET_VERSION}".encode())
-    h.update(json.dumps(dataclasses.asdict(config), sort_keys=True).encode())
+    params = dataclasses.asdict(config)
+    if config.ground_truth == "odometry":
+        del params["ground_truth"]  # the datasets made before the choice existed
+    h.update(json.dumps(params, sort_keys=True).encode())
     for a in (desired, imu, command, t_ns, val):
         h.update(str(a.shape).encode())
         h.update(np.ascontiguousarray(a).tobytes())
@@ -207,6 +229,9 @@ class SessionSignals:
     odom_v: Arr
     cmd_t: I64
     cmd: Arr  # [m, 2]
+    # The localization poses (x, y, theta), read only for the fused ground truth.
+    pose_t: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    pose: Arr = field(default_factory=lambda: np.zeros((0, 3)))
 
     def motion_log(self) -> MotionLog:
         """What the latency estimator reads: commands, odometry and the gyro's z."""
@@ -214,7 +239,7 @@ class SessionSignals:
         return MotionLog.of(self.cmd_t, self.cmd, self.odom_t, self.odom_v, self.imu_t, gyro_z)
 
 
-def _load_session(files: Sequence[RecordingInfo]) -> SessionSignals:
+def _load_session(files: Sequence[RecordingInfo], poses: bool = False) -> SessionSignals:
     imu_t: list[int] = []
     imu_sensor_t: list[int] = []
     imu: list[tuple[float, ...]] = []
@@ -222,7 +247,10 @@ def _load_session(files: Sequence[RecordingInfo]) -> SessionSignals:
     odom_v: list[float] = []
     cmd_t: list[int] = []
     cmd: list[tuple[float, float]] = []
-    reader = RecordingReader([f.path for f in files], {TOPIC_IMU, TOPIC_ODOM, TOPIC_COMMAND_FINAL})
+    pose_t: list[int] = []
+    pose: list[tuple[float, float, float]] = []
+    topics = {TOPIC_IMU, TOPIC_ODOM, TOPIC_COMMAND_FINAL} | ({TOPIC_POSE} if poses else set())
+    reader = RecordingReader([f.path for f in files], topics)
     for rec in reader:
         m = rec.message
         if isinstance(m, ImuSample):
@@ -235,6 +263,9 @@ def _load_session(files: Sequence[RecordingInfo]) -> SessionSignals:
         elif isinstance(m, Command):
             cmd_t.append(rec.log_time_ns)
             cmd.append((m.speed, m.curvature))
+        elif isinstance(m, Pose):
+            pose_t.append(rec.log_time_ns)
+            pose.append((m.x, m.y, m.theta))
     where = ", ".join(str(f.path) for f in files)
     for topic, values in ((TOPIC_COMMAND_FINAL, cmd), (TOPIC_IMU, imu), (TOPIC_ODOM, odom_v)):
         if not values:
@@ -253,6 +284,8 @@ def _load_session(files: Sequence[RecordingInfo]) -> SessionSignals:
         odom_v=np.asarray(odom_v, dtype=np.float64),
         cmd_t=np.asarray(cmd_t, dtype=np.int64),
         cmd=np.asarray(cmd, dtype=np.float64).reshape(-1, 2),
+        pose_t=np.asarray(pose_t, dtype=np.int64),
+        pose=np.asarray(pose, dtype=np.float64).reshape(-1, 3),
     )
 
 
@@ -264,6 +297,7 @@ class _SessionSamples:
     t_ns: I64
     drops: dict[str, int]
     candidates: int
+    fused: FusedSpeed | None = None
 
 
 def _strictly_increasing(t: I64) -> I64:
@@ -286,6 +320,19 @@ def _samples_from_arrays(s: SessionSignals, cfg: DatasetConfig) -> _SessionSampl
     imu_sig = SampledSignal.of((imu_t - t0) * sec, raw_imu, cfg.max_imu_gap_s, gap_t)
     yaw = SampledSignal.of((imu_t - t0) * sec, -raw_imu[:, 5], cfg.max_imu_gap_s, gap_t)  # z down
     odom = SampledSignal.of((odom_t - t0) * sec, odom_v, cfg.max_odom_gap_s)
+    # The rules read the wheels' own samples either way; only the averaged speed changes.
+    speed, fused = odom, None
+    if cfg.ground_truth == "fused":
+        fused = fuse_speed(
+            (odom_t - t0) * sec,
+            odom_v,
+            (_strictly_increasing(s.pose_t) - t0) * sec,
+            s.pose,
+            (imu_t - t0) * sec,
+            raw_imu[:, 0],  # forward specific force: x forward in the body frame
+        )
+        v = np.where(np.isfinite(odom_v), fused.speed, np.nan)
+        speed = SampledSignal.of((odom_t - t0) * sec, v, cfg.max_odom_gap_s)
     order = np.argsort(s.cmd_t, kind="stable")
     cmd_t, cmd = s.cmd_t[order], s.cmd[order]
     m = cmd_t.shape[0]
@@ -317,7 +364,7 @@ def _samples_from_arrays(s: SessionSignals, cfg: DatasetConfig) -> _SessionSampl
     okw &= tk - imu_sig.t[e_c] <= cfg.max_imu_age_s
     rule("imu_window", okw)
 
-    v_r = np.where(alive, odom.mean(a, b_safe), np.nan)
+    v_r = np.where(alive, speed.mean(a, b_safe), np.nan)
     omega = np.where(alive, yaw.mean(a, b_safe), np.nan)
     finite = np.isfinite(cmd).all(axis=1)
     finite &= imu_sig.finite(a, b_safe) & odom.finite(a, b_safe)
@@ -344,6 +391,7 @@ def _samples_from_arrays(s: SessionSignals, cfg: DatasetConfig) -> _SessionSampl
         t_ns=cmd_t[keep],
         drops=drops,
         candidates=m,
+        fused=fused,
     )
 
 
@@ -376,8 +424,9 @@ def block_split(t_ns: I64, session: npt.NDArray[np.int32], cfg: DatasetConfig) -
     return val, guard
 
 
-def read_sessions(paths: Iterable[str | Path]) -> list[SessionSignals]:
-    """The recordings' signals, one entry per session; raises DataError naming the file."""
+def read_sessions(paths: Iterable[str | Path], *, poses: bool = False) -> list[SessionSignals]:
+    """The recordings' signals, one entry per session; raises DataError naming the file.
+    ``poses``: also the localization poses (the fused ground truth needs them)."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise DataError("--data", "needs recordings", "no recording files given")
@@ -388,7 +437,7 @@ def read_sessions(paths: Iterable[str | Path]) -> list[SessionSignals]:
     out: list[SessionSignals] = []
     for group in groups:
         try:
-            out.append(_load_session(group))
+            out.append(_load_session(group, poses))
         except RecordError as e:
             where = ", ".join(str(g.path) for g in group)
             raise DataError(where, "readable recording", str(e)) from e
@@ -401,7 +450,10 @@ def build_dataset(
     split: Literal["blocks", "none"] = "blocks",
 ) -> Dataset:
     """Read recordings and build the dataset; raises DataError naming the file and rule."""
-    return dataset_from_sessions(read_sessions(paths), config, split)
+    cfg = config or DatasetConfig()
+    return dataset_from_sessions(
+        read_sessions(paths, poses=cfg.ground_truth == "fused"), cfg, split
+    )
 
 
 def dataset_from_sessions(
@@ -419,7 +471,11 @@ def dataset_from_sessions(
     parts: list[_SessionSamples] = []
     sources: list[SourceFile] = []
     for sig in signals:
-        parts.append(_samples_from_arrays(sig, cfg))
+        try:
+            parts.append(_samples_from_arrays(sig, cfg))
+        except GroundTruthError as e:
+            where = ", ".join(str(g.path) for g in sig.files)
+            raise DataError(where, "ground_truth", f"--ground-truth fused: {e}") from e
         sources += [
             SourceFile(
                 str(g.path), file_sha256(g.path), g.path.stat().st_size, g.session, g.file_index
@@ -478,4 +534,15 @@ def dataset_from_sessions(
         config=cfg,
         content_hash=content_hash(desired, imu, command, t_ns, val, cfg),
         latency=dict(latency or latency_record(cfg.latency_s)),
+        ground_truth=_ground_truth_record(cfg, parts),
     )
+
+
+def _ground_truth_record(cfg: DatasetConfig, parts: Sequence[_SessionSamples]) -> dict[str, Any]:
+    """How v_r was made, for the card: the method, and the smoother's counts summed."""
+    record: dict[str, Any] = {"method": cfg.ground_truth}
+    fused = [p.fused for p in parts if p.fused is not None]
+    if fused:
+        keys = fused[0].summary().keys()
+        record |= {k: sum(f.summary()[k] for f in fused) for k in keys}
+    return record
