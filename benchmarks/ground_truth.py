@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/ground_truth.py [--minutes M] [--seed S] [--drive random|route]
                                                 [--track backyard] [--no-slip] [--json]
+                                                [--laps N] [--epochs E] [--train-seed S]
 
 Collects ``--minutes`` of fast-mode data (``automata.bench.fast.run_collection``, as
 ``automata bench models`` does: by default the random driver in the backyard's wall-free
@@ -10,16 +11,24 @@ the shipped models' data were recorded), logging the simulator's true ground spe
 odometry reading. Then builds the dataset twice, ``ground_truth: odometry`` and ``fused``, and
 prints for each the RMSE and the mean of v_r minus the true ground speed averaged over the
 same latency-shifted interval, overall and by speed band, and what the fused build cost
-against the odometry one (a ratio of the two build times, same run). Figures, not a test:
-how the default of ``automata train --ground-truth`` was chosen.
+against the odometry one (a ratio of the two build times, same run). With ``--laps N`` it
+also trains the learned model on each (``--train-seed``, default 0; at most ``--epochs``, early
+stopping after 10)
+and drives N seeded backyard laps per speed of 1.6-2.5 m/s with each and with the baseline
+(the experiment's laps: same seeds, same corridor and carrot), and prints the failed turns and
+the mean lap time per speed; one process (``--laps 5`` takes about 15 minutes on the 2-core
+dev machine). Figures, not a test: how the default of ``automata train --ground-truth`` was
+chosen.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +91,9 @@ def main() -> None:
     ap.add_argument("--track", choices=("backyard",), default=None)
     ap.add_argument("--no-slip", action="store_true", help="the wheels' steady slip only")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--laps", type=int, default=0, help="train and drive N laps per speed")
+    ap.add_argument("--epochs", type=int, default=50)
+    ap.add_argument("--train-seed", type=int, default=0, help="the training's seed")
     args = ap.parse_args()
     drive: CollectDrive = args.drive
     track: TrackName | None = args.track
@@ -110,6 +122,11 @@ def main() -> None:
             ds = build_dataset(result.files, DatasetConfig(ground_truth=method), split="none")
             built[method] = (ds, time.perf_counter() - t0)
         cmd_t = np.sort(np.concatenate([s.cmd_t for s in read_sessions(result.files)])) * 1e-9
+        laps = (
+            laps_of(result.files, methods, Path(tmp), args.laps, args.epochs, args.train_seed)
+            if args.laps > 0
+            else {}
+        )
 
     tt: F64 = np.array([t for t, _ in truth], dtype=np.float64) * 1e-9
     tv: F64 = np.array([v for _, v in truth], dtype=np.float64)
@@ -120,6 +137,7 @@ def main() -> None:
         "track": track or "field",
         "wheel_slip": not args.no_slip,
         "collect_seconds": collect_s,
+        "train_seed": args.train_seed,
     }
     for name, (ds, seconds) in built.items():
         report[name] = errors(ds, sample_truth(ds, tt, tv, cmd_t)) | {
@@ -130,6 +148,8 @@ def main() -> None:
     report["build_cost_ratio_fused_to_odometry"] = (
         report["fused"]["build_seconds"] / report["odometry"]["build_seconds"]
     )
+    if laps:
+        report["laps"] = laps
     if args.json:
         print(json.dumps(report))
         return
@@ -157,6 +177,81 @@ def main() -> None:
         f"fused / odometry RMSE: {report['rmse_ratio_fused_to_odometry']:.3f}; the fused build "
         f"took {report['build_cost_ratio_fused_to_odometry']:.2f}x the odometry one's time"
     )
+    if laps:
+        print(f"\n{args.laps} backyard laps per speed: failed turns (mean lap time s)")
+        print("| controller | " + " | ".join(f"{v:g} m/s" for v in SPEEDS) + " | sum |")
+        print("|---|" + "---:|" * (len(SPEEDS) + 1))
+        for name, rows in laps.items():
+            cells = [f"{rows[str(v)]['failures']} ({rows[str(v)]['lap_s']:.2f})" for v in SPEEDS]
+            total = sum(rows[str(v)]["failures"] for v in SPEEDS)
+            print(f"| {name} | " + " | ".join(cells) + f" | {total} |")
+
+
+SPEEDS = (1.6, 1.8, 2.0, 2.2, 2.4, 2.5)
+
+
+def laps_of(
+    files: Sequence[Path],
+    methods: Sequence[GroundTruth],
+    tmp: Path,
+    laps: int,
+    epochs: int,
+    seed: int,
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Train the learned model on each dataset, then drive the laps with it and the baseline."""
+    from automata.bench.experiment import CARROT_DISTANCE, drive, lap_seed
+    from automata.bench.fast import LapSpec
+    from automata.bench.track import CORRIDOR_WIDTH
+    from automata.control.ikd import Mode
+    from automata.learn import checkpoint
+    from automata.learn.release import release
+    from automata.learn.train import TrainConfig, train, validation_table
+
+    models: dict[str, Path | None] = {"baseline": None}
+    for name in methods:
+        ds = build_dataset(files, DatasetConfig(ground_truth=name))  # the block split
+        r = train("learned", ds, TrainConfig(max_epochs=epochs, patience=10, seed=seed))
+        table = {k: dataclasses.asdict(v) for k, v in validation_table(ds, {"learned": r}).items()}
+        path = tmp / f"learned_{name}.onnx"
+        va = ds.val_index
+        release(
+            r.model,
+            r.kind,
+            path,
+            data=ds.summary(),
+            training=checkpoint.training_record(r),
+            validation_rmse=table,
+            val_imu=ds.imu[va],
+            val_desired=ds.desired[va],
+            dynamic_batch=False,
+        )
+        models[f"learned ({name})"] = path
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for label, model in models.items():
+        mode: Mode = "baseline" if model is None else "learned"
+        specs = [
+            LapSpec(
+                track="backyard",
+                mode=mode,
+                speed=v,
+                trial=k,
+                seed=lap_seed(0, "backyard", v, k),
+                model=model,
+                corridor_width=CORRIDOR_WIDTH,
+                carrot_distance=CARROT_DISTANCE,
+            )
+            for v in SPEEDS
+            for k in range(laps)
+        ]
+        done = drive(specs, 1)
+        out[label] = {
+            str(v): {
+                "failures": sum(len(r.failures) for r in done if r.speed == v),
+                "lap_s": float(np.mean([r.sim_seconds for r in done if r.speed == v])),
+            }
+            for v in SPEEDS
+        }
+    return out
 
 
 if __name__ == "__main__":
