@@ -34,6 +34,7 @@ from automata.bench.sim.failures import COLLECT_STUCK_S, Failure
 from automata.bench.sim.simulator import SimConfig, Simulator
 from automata.bench.sim.terrain import BACKYARD
 from automata.bench.sim.track import Track
+from automata.bench.sim.wheel_slip import WheelSlipParams
 from automata.bench.worlds import WORLDS, CollectDrive, TrackName, route_for, terrain_for, track_for
 from automata.config import Config, with_target_speed
 from automata.control.collect_status import CollectCounters
@@ -402,6 +403,8 @@ def run_collection(
     track: TrackName | None = None,
     corridor_width: float = 1.0,
     carrot_distance: float | None = None,
+    wheel_slip: WheelSlipParams | None = None,
+    on_odometry: Callable[[Simulator], None] | None = None,
 ) -> CollectionResult:
     """The paper's data collection: ``minutes`` of ``drive`` through the runtime's collect step.
 
@@ -420,7 +423,9 @@ def run_collection(
     computed for the collision checks but not recorded: the training box does not read them
     and they would be most of the file. ``prefix`` starts the file names (the training box
     orders sessions by name). ``progress`` is called with the simulated seconds done, about
-    once a second of them.
+    once a second of them. ``wheel_slip`` lets the reported wheels slip (``SimConfig``; off,
+    as the shipped models' data were recorded); ``on_odometry`` is called with the simulator at
+    every odometry reading, e.g. to log the true ground speed beside the recording.
     """
     cfg = collection_config(
         base or bench_config(),
@@ -442,6 +447,8 @@ def run_collection(
         sim_cfg = SimConfig(jitter_per_lap=False, stuck_seconds=COLLECT_STUCK_S)
         terrain = terrain_for(setup.layout, terrain_seed, 0)
         route = route_for(setup.route_file)
+    if wheel_slip is not None:
+        sim_cfg = replace(sim_cfg, wheel_slip=wheel_slip)
     schedule = Schedule.of(cfg, sim_cfg)
     if walls is None:
         # As the shipped models' data were made: the simulator's own default car.
@@ -486,6 +493,8 @@ def run_collection(
             if due_odom:
                 odom = sim.odometry()  # stamped now, as the pose
                 assembly.record(schema.TOPIC_ODOM, odom)
+                if on_odometry is not None:
+                    on_odometry(sim)
             if due_pose:
                 pose = sim.pose()
                 assembly.pose(pose)
