@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from automata import config as config_mod
+from automata.bench.car_model import CarState
 from automata.bench.failures import Failure
 from automata.bench.simulator import SimConfig, Simulator
 from automata.bench.terrain import BACKYARD, HALL, INDOOR, Terrain, TerrainLayout
@@ -38,7 +39,7 @@ from automata.config import Config, with_target_speed
 from automata.control.collect_status import CollectCounters
 from automata.control.controller import Controller
 from automata.control.ikd import Mode
-from automata.control.step import StepInputs
+from automata.control.step import StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
 from automata.planning.route import Route, load_route
@@ -256,8 +257,13 @@ def run_lap(
     spec: LapSpec,
     *,
     base: Config | None = None,
+    observe: Callable[[StepResult, CarState], None] | None = None,
 ) -> LapResult:
-    """Drive one lap from rest at the start line; see the module docstring for the schedule."""
+    """Drive one lap from rest at the start line; see the module docstring for the schedule.
+
+    ``observe`` is called after every control step with its result and the car's true state
+    (how a benchmark reads the plan, the policy's and the sent command against the motion).
+    """
     cfg = lap_config(spec, base)
     setup = TRACKS[spec.track]
     track = track_for(setup.route_file, spec.corridor_width)
@@ -307,6 +313,8 @@ def run_lap(
         if due_control:
             result = assembly.step(StepInputs(imu, pose, scan, odom), sim.now_ns)
             command = result.final.command
+            if observe is not None:
+                observe(result, sim.state)
             loc = sim.location
             if loc is not None:
                 offsets.append(abs(loc.offset))

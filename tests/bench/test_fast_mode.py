@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from automata.bench.car_model import CarState
 from automata.bench.failures import nearest_turn_along
 from automata.bench.fast import (
     TRACKS,
@@ -25,6 +27,7 @@ from automata.bench.report import summarise
 from automata.bench.simulator import SimConfig
 from automata.config import Config
 from automata.control.controller import Controller
+from automata.control.step import StepResult
 from automata.control.supervisor import Supervisor
 from automata.planning.route import Route
 
@@ -144,3 +147,21 @@ def test_lap_drives_the_runtimes_controller_at_its_target_speed(
     assert r.failures == ()
     length = track_for(TRACKS["backyard"].route_file, 1.0).length
     assert r.sim_seconds > 0.95 * length / 1.6
+
+
+def test_observe_sees_every_control_step_with_the_command_sent_and_the_car() -> None:
+    seen: list[tuple[float, float, float]] = []
+
+    def observe(result: StepResult, state: CarState) -> None:
+        plan = math.nan if result.decision is None else result.decision.command.speed
+        seen.append((plan, result.final.command.speed, state.speed))
+
+    r = run_lap(_lap(1.6, seed=11), observe=observe)
+    # 40 Hz control over the lap's simulated time, one call each.
+    assert abs(len(seen) - 40 * r.sim_seconds) <= 2
+    plan, sent, truth = np.asarray(seen).T
+    assert np.isfinite(plan[1:]).all()
+    assert np.max(sent) <= 1.6 + 1e-9  # the target speed bounds what is sent
+    assert np.max(truth) > 1.2
+    # The lap is the same with or without an observer.
+    assert run_lap(_lap(1.6, seed=11)).sim_seconds == r.sim_seconds
