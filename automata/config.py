@@ -270,6 +270,11 @@ class ControllerConfig:
     # The IMU score that counts as the edge of the known data (half-ranges of the training
     # split's window features); null: the model's own (its training split's largest, ~1).
     imu_z_max: float | None = _num(None, 0.1, 1000.0)
+    # A model whose metadata holds its training inputs' (v, |c|) histogram (automata train
+    # writes it): a desired motion in a cell with fewer samples than this, or beyond the
+    # grid, is outside what the model knows, so its command glides to the baseline's (as an
+    # uncertain ensemble's, uncertainty_blend_time) and the step is counted. 0: no check.
+    coverage_min_samples: int = _num(10, 0, 1_000_000)
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,6 +295,13 @@ class CollectConfig:
     # route: 1/m added to the planner's curvature, drawn uniformly in [-p, p] every hold and
     # shrunk (or dropped) whenever the perturbed arc's free path is too short to stop in.
     curvature_perturbation: float = _num(0.5, 0.0, 10.0)
+    # route: the share of holds whose target speed is speed_max instead of a uniform draw, so
+    # the top of the range is driven on every straight the free path allows (0: uniform only).
+    speed_top_share: float = _num(0.0, 0.0, 1.0)
+    # route: m/s added to the planner's speed, drawn uniformly in [-p, p] every hold; a
+    # faster command is lowered to what the commanded arc's free path stops from, as the
+    # planner's own is. 0: none.
+    speed_perturbation: float = _num(0.0, 0.0, 5.0)
     # random: how far from the route (route.file) the car may go, m; null: no such fence.
     # route: an offset pushing the car further out is dropped geofence_margin short of it.
     geofence_m: float | None = _num(2.0, 0.05, 1000.0)

@@ -27,6 +27,9 @@ class CollectEvent(str, Enum):
     PERTURBATION_SHRUNK = "perturbation_shrunk"
     # route: no perturbed arc fits the free path: the planner's own arc
     PLANNER_ARC = "planner_arc"
+    # route: the speed perturbation would have left less free path than the stop needs: the
+    # faster command was lowered to the arc's stoppable speed
+    SPEED_CAPPED = "speed_capped"
     # route: no arc holds the stop: braking along the freest arc
     PLANNER_BLOCKED = "planner_blocked"
     # route: the car is collect.geofence_m - geofence_margin off the route and the offset
@@ -42,6 +45,7 @@ class CollectStatus:
     drive: str  # "random" or "route"
     wanted: Command  # random: the drawn (v, c); route: the target speed and planner + offset
     offset: float = 0.0  # route: the perturbation added to the planner's curvature, 1/m
+    speed_offset: float = 0.0  # route: m/s added to the planner's speed (after the stop's cap)
     free_path: float | None = None  # m along the proposed arc (None: not evaluated)
     events: tuple[CollectEvent, ...] = ()
 
@@ -52,6 +56,7 @@ class CollectStatus:
             "wanted_speed": self.wanted.speed,
             "wanted_curvature": self.wanted.curvature,
             "offset": self.offset,
+            "speed_offset": self.speed_offset,
             "free_path": self.free_path,
             "events": [e.value for e in self.events],
         }
@@ -69,6 +74,7 @@ class CollectCounters:
     perturbations_shrunk: int = 0  # route: steps whose perturbation was shrunk
     planner_arcs: int = 0  # route: steps driven on the planner's arc instead
     lane_drops: int = 0  # route: holds whose offset was dropped at the lane's edge
+    speed_caps: int = 0  # route: steps whose faster speed was lowered to the stop's
 
     def line(self) -> str:
         """The counters for the status line (the non-zero ones, steps excepted)."""

@@ -6,7 +6,17 @@ speed), with the supervisor watching every input. On top, every hold period (``c
 to ``hold_max``) the collector draws a target speed over [``speed_min``, ``speed_max``] for the
 baseline and a curvature offset over [-``curvature_perturbation``, +] that it adds to the
 planner's chosen curvature, so the recordings cover the speeds and curvatures of the route and
-beyond them, on the terrain the car will drive.
+beyond them, on the terrain the car will drive. Two options push the speeds to the top of the
+range: ``speed_top_share`` of the holds aim at ``speed_max`` itself (a uniform draw rarely
+does, and the planner slows for every turn, so the top speeds are otherwise thin), and a
+speed offset over [-``speed_perturbation``, +] is added to the planner's speed, as the
+curvature offset is to its curvature. With both at 0 the draws, and so the drive, are as
+without them.
+
+A faster speed never shortens the stop either: it is lowered to the fastest speed the
+commanded arc's free path (the one its stop was checked on) stops from with the reaction
+time, and to what stops within an open route's end; the planner continues from its own
+speed, not the perturbed one, so offsets never accumulate.
 
 The perturbation never shortens the stop: the perturbed arc's own free path (the planner's
 free-path function on the newest scan) must hold the stop at the speed commanded on it, which
@@ -46,7 +56,7 @@ from automata.messages import Command, Scan
 from automata.planning.arc_clearance import ArcClearance, freest_arc
 from automata.planning.baseline import Baseline, BaselineDecision
 from automata.planning.route import Progress, Route, Tracker
-from automata.planning.speed_profile import time_optimal_speed
+from automata.planning.speed_profile import stoppable_speed, time_optimal_speed
 
 # The perturbation's share tried in turn until the perturbed arc's free path holds the stop.
 PERTURBATION_SCALES = (1.0, 0.5, 0.25)
@@ -96,6 +106,7 @@ class RouteCollector:
         self._until_ns: int | None = None
         self._target = 0.0
         self._offset = 0.0
+        self._speed_offset = 0.0
         self._offset_dropped = False  # at the lane's edge: the offset is off until the next hold
         # Farther off the route than this, an offset pushing further out is dropped.
         col = cfg.collect
@@ -116,7 +127,19 @@ class RouteCollector:
             self._offset = rng.uniform(-c.curvature_perturbation, c.curvature_perturbation)
             self._until_ns = now_ns + round(rng.uniform(c.hold_min, c.hold_max) * 1e9)
             self._offset_dropped = False
+            # Drawn after the three above and only when set: without the options the
+            # sequence of draws, and so a seeded collection, is the same as before them.
+            if c.speed_top_share > 0.0 and rng.random() < c.speed_top_share:
+                self._target = c.speed_max
+            if c.speed_perturbation > 0.0:
+                p = c.speed_perturbation
+                self._speed_offset = rng.uniform(-p, p)
         return self._target, self._offset
+
+    @property
+    def speed_offset(self) -> float:
+        """The hold's speed offset, m/s (0 without ``collect.speed_perturbation``)."""
+        return self._speed_offset
 
     def restart(self, progress: Progress | None = None) -> None:
         """Forget (or set) the progress: the car was carried somewhere else on the route."""
@@ -147,7 +170,7 @@ class RouteCollector:
             self._offset_dropped = True
             events.append(CollectEvent.LANE_EDGE)
         driven = driven_curvature(inputs.imu, inputs.odometry)
-        applied = 0.0
+        applied = sped = 0.0
         if decision.reason == "blocked":
             command, free = self._braking(decision, last, driven, inputs.scan)
             events.append(CollectEvent.PLANNER_BLOCKED)
@@ -157,11 +180,17 @@ class RouteCollector:
                 decision, wanted, speed, remaining, driven, inputs.scan, events
             )
             applied = command.curvature - decision.curvature
+        # The plan continues from its own speed: an offset added to it is not carried on.
         self._desired_speed = command.speed
+        if decision.reason != "blocked" and self._speed_offset != 0.0:
+            perturbed = self._speed_perturbed(command.speed, free, remaining, events)
+            sped = perturbed - command.speed
+            command = Command(perturbed, command.curvature)
         status = CollectStatus(
             "route",
             Command(target, decision.curvature + offset),
             offset=applied,
+            speed_offset=sped,
             free_path=free,
             events=tuple(events),
         )
@@ -207,6 +236,29 @@ class RouteCollector:
         free = self.arcs.band_free_path(c, driven, scan, limits=limits)
         v = min(decision.command.speed, self._speed_within(speed, free, remaining))
         return Command(v, c), min(free, decision.free_path)
+
+    def _speed_perturbed(
+        self, speed: float, free: float, remaining: float, events: list[CollectEvent]
+    ) -> float:
+        """The planned ``speed`` plus the hold's offset: at least 0, and never faster than
+        the car's limit, the stop within ``free`` (m, the free path the command's stop was
+        checked on) with the reaction time, or the stop within an open route's end."""
+        if speed <= 0.0:
+            return speed  # a stop stays a stop
+        wanted = speed + self._speed_offset
+        if wanted <= speed:
+            return max(wanted, 0.0)
+        b = self.baseline
+        top = min(
+            self.max_speed,
+            self.arcs.speed_limit(free),
+            stoppable_speed(remaining, max_decel=b.max_decel, dt=b.dt),
+        )
+        if wanted <= top:
+            return wanted
+        self._counts["speed_caps"] += 1
+        events.append(CollectEvent.SPEED_CAPPED)
+        return max(speed, top)
 
     def _braking(
         self,

@@ -272,6 +272,7 @@ TOPICS: Final[dict[str, TopicSpec]] = {
                         "wanted_speed": _NUMBER_OR_NULL,
                         "wanted_curvature": _NUMBER_OR_NULL,
                         "offset": _NUMBER_OR_NULL,
+                        "speed_offset": _NUMBER_OR_NULL,
                         "free_path": _NUMBER_OR_NULL,
                         "events": {"type": "array", "items": {"type": "string"}},
                     },

@@ -200,3 +200,139 @@ def test_each_drive_watches_what_its_checks_read(tmp_path: Path) -> None:
     assert watched(drive="random", geofence_m=None) == {Input.IMU, Input.VESC, Input.LIDAR}
     polygon = ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))
     assert watched(drive="random", geofence_m=None, geofence_polygon=polygon) == set(Input)
+
+
+def test_without_the_speed_options_the_draws_are_the_uniform_ones() -> None:
+    # A seeded collection from before the options must stay the same collection: with both
+    # at 0 no extra number is drawn.
+    import random
+
+    cfg = route_config(speed_min=0.0, speed_max=3.0, curvature_perturbation=0.5)
+    rc = collector(cfg, seed=5)
+    rng = random.Random(5)
+    t = START_NS
+    for _ in range(50):
+        target, offset = rc.targets(t)
+        assert target == rng.uniform(0.0, 3.0)
+        assert offset == rng.uniform(-0.5, 0.5)
+        hold = round(rng.uniform(cfg.collect.hold_min, cfg.collect.hold_max) * 1e9)
+        assert rc.speed_offset == 0.0
+        t += hold
+
+
+def test_speed_top_share_aims_that_share_of_the_holds_at_speed_max() -> None:
+    cfg = route_config(speed_min=0.0, speed_max=3.0, speed_top_share=0.3)
+    rc = collector(cfg, seed=2)
+    targets = []
+    t = START_NS
+    for _ in range(400):
+        targets.append(rc.targets(t)[0])
+        t = rc._until_ns or t  # the next hold
+    top = np.mean(np.asarray(targets) == 3.0)
+    assert 0.22 < top < 0.38
+    assert min(targets) < 0.3  # the rest is still the uniform draw
+    assert all(0.0 <= v <= 3.0 for v in targets)
+
+
+def test_speed_offsets_hold_within_their_bounds() -> None:
+    cfg = route_config(speed_perturbation=0.6)
+    rc = collector(cfg, seed=4)
+    offsets = []
+    t = START_NS
+    for _ in range(300):
+        rc.targets(t)
+        offsets.append(rc.speed_offset)
+        t = rc._until_ns or t
+    assert max(np.abs(offsets)) <= 0.6
+    assert min(offsets) < -0.5
+    assert max(offsets) > 0.5
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_speed_perturbation_never_leaves_less_free_path_than_the_stop_needs(seed: int) -> None:
+    # Faster than the planner on the walled backyard, at the top of the range: every command
+    # the collector speeds up still stops within the free path of the arc it commands (from
+    # the scan it saw), and within the band it checked; the supervisor drives what it
+    # proposes (its ramps only lag a slow-down, which the stop's reaction time allows for).
+    cfg = route_config(speed_min=2.0, speed_max=3.0, speed_top_share=0.5, speed_perturbation=1.0)
+    check = ArcClearance(
+        cfg.car, cfg.controller, mount_x=cfg.lidar.mount_x, reaction_time=cfg.collect.reaction_time
+    )
+    rc = collector(cfg, seed)
+    sup = Supervisor(cfg.supervisor, cfg.car, monitored=())
+    world = World(start_car(), TRACK.walls)
+    faster = slower = 0
+    for _ in range(40 * 40):
+        inputs = world.inputs()
+        out = rc.propose(inputs, world.now_ns, sup.last_output)
+        status, proposed = out.status, out.command
+        assert proposed is not None
+        slower += status.speed_offset < 0.0
+        if status.speed_offset > 0.0:
+            faster += 1
+            need = check.need(proposed.speed)
+            assert check.free_path(proposed.curvature, inputs.scan) >= need - 1e-6
+            assert status.free_path is not None
+            assert check.stops_within(proposed.speed, status.free_path)
+        if CollectEvent.SPEED_CAPPED in status.events:
+            assert status.free_path is not None
+            # Lowered to the stop's limit, or to the planner's own speed when that is above
+            # it already (braking at max decel): never below the plan, never above both.
+            assert status.speed_offset >= 0.0
+            at_limit = proposed.speed <= check.speed_limit(status.free_path) + 1e-9
+            assert at_limit or status.speed_offset == 0.0
+        cap = None if status.free_path is None else check.speed_limit(status.free_path)
+        cmd = sup.step(SupervisorInputs(), proposed, world.now_ns, speed_cap=cap).command
+        world.car.drive(cmd.speed, cmd.curvature, PERIOD_NS / 1e9)
+        world.now_ns += PERIOD_NS
+        car = world.car
+        assert not touches_wall(TRACK.walls_near(car.x, car.y), BODY, car.x, car.y, car.theta)
+    assert faster > 100
+    assert slower > 100
+    assert rc.counters.speed_caps > 0  # the guard did bind
+    assert rc.tracker.progress is not None
+    assert rc.tracker.progress.distance > 60.0  # it drove on, at pace
+
+
+def test_a_speed_offset_rides_on_the_plan_and_never_accumulates() -> None:
+    # An open straight, one target and one 3 s hold whose speed offset is larger than a
+    # period's braking: the command is the plan's speed plus the offset, not a ramp the
+    # offsets feed.
+    cfg = route_config(
+        speed_min=1.5,
+        speed_max=1.5,
+        speed_perturbation=0.8,
+        curvature_perturbation=0.0,
+        hold_min=3.0,
+        hold_max=3.0,
+    )
+    straight = Route.from_points([[-5.0, 0.0], [300.0, 0.0]], name="straight")
+
+    def first_offset(seed: int) -> float:
+        rc = collector(cfg, seed, straight)
+        rc.targets(START_NS)
+        return rc.speed_offset
+
+    seed = next(s for s in range(100) if first_offset(s) > 0.4)
+    rc = collector(cfg, seed, straight)
+    world = World(IdealCar(-5.0, 0.0, 0.0))
+    sup = Supervisor(cfg.supervisor, cfg.car, monitored=())
+    sent = []
+    for _ in range(round(2.9 * 40)):
+        out = rc.propose(world.inputs(), world.now_ns, sup.last_output)
+        assert out.command is not None and out.decision is not None
+        plan = out.decision.command.speed
+        assert out.command.speed == pytest.approx(plan + rc.speed_offset, abs=1e-9)
+        assert out.status.speed_offset == pytest.approx(rc.speed_offset)
+        cmd = sup.step(SupervisorInputs(), out.command, world.now_ns).command
+        sent.append(cmd.speed)
+        world.car.drive(cmd.speed, cmd.curvature, PERIOD_NS / 1e9)
+        world.now_ns += PERIOD_NS
+    assert plan == pytest.approx(1.5)  # the plan reached its target and stayed there
+    assert max(sent) == pytest.approx(1.5 + rc.speed_offset)
+
+
+def test_a_stop_is_never_sped_up() -> None:
+    cfg = route_config(speed_perturbation=1.0, speed_top_share=1.0)
+    rc = collector(cfg, seed=0)
+    assert rc._speed_perturbed(0.0, 10.0, float("inf"), []) == 0.0
