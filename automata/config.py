@@ -295,8 +295,9 @@ class CollectConfig:
     # route: 1/m added to the planner's curvature, drawn uniformly in [-p, p] every hold and
     # shrunk (or dropped) whenever the perturbed arc's free path is too short to stop in.
     curvature_perturbation: float = _num(0.5, 0.0, 10.0)
-    # route: the share of holds whose target speed is speed_max instead of a uniform draw, so
-    # the top of the range is driven on every straight the free path allows (0: uniform only).
+    # route: the share of holds whose target speed is speed_max instead of a uniform draw, on
+    # the planner's own line (no curvature offset), so the top of the range is driven on every
+    # straight the free path allows (0: uniform draws only).
     speed_top_share: float = _num(0.0, 0.0, 1.0)
     # route: m/s added to the planner's speed, drawn uniformly in [-p, p] every hold; a
     # faster command is lowered to what the commanded arc's free path stops from, as the

@@ -65,6 +65,10 @@ META_LATENCY_SPREAD_S: Final = "automata.latency_spread_s"
 META_ENSEMBLE: Final = "automata.ensemble"
 META_STD_REF: Final = "automata.std_ref"
 META_IMU_SCORE_REF: Final = "automata.imu_score_ref"
+# Where the training split's inputs lie: sample counts per (speed band, |curvature| band), the
+# compact JSON of ``model_coverage.SampleCoverage``. The policy treats a desired motion in a
+# thin cell as uncertain. Models exported before the key existed have no such check.
+META_COVERAGE: Final = "automata.coverage"
 
 
 def card_json_path(model_path: Path) -> Path:

@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/speed_bias.py [--model models/backyard_learned.onnx]
         [--track backyard] [--speed 2.5] [--trials 0 1 2] [--data FILE ...]
-        [--collect-minutes M] [--drive random|route] [--json]
+        [--collect-minutes M] [--sessions N] [--drive random|route] [--set KEY=VALUE ...]
+        [--train DIR] [--json]
 
 Four measurements, each printed as a table (``--json``: one object):
 
@@ -17,7 +18,9 @@ Four measurements, each printed as a table (``--json``: one object):
   ``--drive``): per band of achieved speed v_r, the data's own command - motion (v_c - v_r),
   the model's error (v_hat - v_c) and its answer against the motion (v_hat - v_r), overall and
   split by phase (accelerating, steady, braking: the achieved speed's slope over the sample's
-  neighbours beyond +-ACCEL_PHASE m/s^2).
+  neighbours beyond +-ACCEL_PHASE m/s^2). With ``--train DIR`` the learned model is trained on
+  that data as the experiment trains it (seed 0) and measured in place of ``--model``; ``--set``
+  changes the collection's config (``collect.speed_top_share=0.5``).
 - **latency**: per phase, v_r - v_c averaged over the fast samples at each latency shift of
   the dataset (samples at v_r >= LATENCY_FROM), and the shift where it crosses zero: how far
   the motion lags its command speeding up against slowing down.
@@ -287,19 +290,51 @@ def coverage_table(ds: Dataset, commands: F64, speed_max: float) -> dict[str, An
     }
 
 
-def _collect(minutes: float, drive: CollectDrive, out: Path) -> list[Path]:
-    r = run_collection(
-        out,
-        minutes=minutes,
-        seed=collection_seed(0, 0),
-        terrain_seed=0,
-        prefix="collect-s0",
-        drive=drive,
-        track="backyard",
-        corridor_width=CORRIDOR_WIDTH,
-        carrot_distance=CARROT_DISTANCE,
+def _collect(
+    minutes: float, drive: CollectDrive, out: Path, sessions: int, overrides: dict[str, object]
+) -> tuple[list[Path], dict[str, Any]]:
+    """The experiment's collection on the walled backyard: its seeds, ``sessions`` recordings
+    of ``minutes / sessions`` each, with the bench config's ``overrides``."""
+    files: list[Path] = []
+    touched = stuck = 0
+    for k in range(sessions):
+        r = run_collection(
+            out,
+            minutes=minutes / sessions,
+            seed=collection_seed(0, k),
+            terrain_seed=0,
+            base=bench_config(**overrides) if overrides else None,
+            prefix=f"collect-s{k}",
+            drive=drive,
+            track="backyard",
+            corridor_width=CORRIDOR_WIDTH,
+            carrot_distance=CARROT_DISTANCE,
+        )
+        files += r.files
+        touched += r.collisions
+        stuck += sum(1 for f in r.failures if f.kind != "collision")
+    info = {"minutes": minutes, "drive": drive, "sessions": sessions, "overrides": overrides}
+    return files, info | {"walls_touched": touched, "stuck": stuck}
+
+
+def _train(files: list[Path], out: Path, epochs: int, latency: float | None) -> Path:
+    """The learned model from ``files``, as the experiment trains it (seed 0)."""
+    from automata.bench.experiment import train_models
+
+    report = train_models(
+        files, out, seed=0, epochs=epochs, patience=10, kinds=("learned",), latency_s=latency
     )
-    return list(r.files)
+    return report.models.learned
+
+
+def _overrides(pairs: Sequence[str]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {pair!r}: expected KEY=VALUE")
+        out[key] = json.loads(value)
+    return out
 
 
 # --- output ----------------------------------------------------------------------------
@@ -363,23 +398,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--collect-minutes", type=float, default=0.0, help="0: no collection")
     ap.add_argument("--drive", choices=("random", "route"), default="random")
     ap.add_argument("--latency", type=float, default=None, help="the dataset's shift, s")
+    ap.add_argument("--sessions", type=int, default=1, help="recordings the minutes split into")
+    ap.add_argument(
+        "--set", nargs="*", default=[], metavar="KEY=VALUE", help="collection config overrides"
+    )
+    ap.add_argument(
+        "--train",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="train the learned model of the data into DIR and measure it instead of --model",
+    )
+    ap.add_argument("--epochs", type=int, default=50)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    figures: dict[str, Any] = {"model": str(args.model), "speed": args.speed}
-    if args.trials:
-        figures["drive"] = drive_table(args.track, args.speed, args.trials, args.model)
+    figures: dict[str, Any] = {"speed": args.speed}
     with tempfile.TemporaryDirectory(prefix="speed-bias-") as tmp:
         files = list(args.data)
         if args.collect_minutes > 0:
-            files += _collect(args.collect_minutes, args.drive, Path(tmp))
-            figures["collection"] = {"minutes": args.collect_minutes, "drive": args.drive}
+            got, info = _collect(
+                args.collect_minutes, args.drive, Path(tmp), args.sessions, _overrides(args.set)
+            )
+            files += got
+            figures["collection"] = info
+        model: Path = args.model
+        if args.train is not None:
+            model = _train(files, args.train, args.epochs, args.latency)
+        figures["model"] = str(model)
+        if args.trials:
+            figures["drive"] = drive_table(args.track, args.speed, args.trials, model)
         if files:
             signals = read_sessions(files)
             cfg = DatasetConfig() if args.latency is None else DatasetConfig(latency_s=args.latency)
             ds = dataset_from_sessions(signals, cfg)
-            speed_max = bench_config().collect.speed_max
+            speed_max = bench_config(**_overrides(args.set)).collect.speed_max
             commands = np.concatenate([s.cmd[:, 0] for s in signals])
-            figures["validation"] = validation_table(ds, args.model)
+            figures["validation"] = validation_table(ds, model)
             figures["latency"] = latency_table(signals)
             figures["coverage"] = coverage_table(ds, commands, speed_max)
     if args.json:

@@ -90,6 +90,8 @@ controller:
   uncertainty_high: 3.0     # u from which the command is the baseline's
   uncertainty_blend_time: 0.2  # s: the shortest full swing of that weight (a blend, not a jump)
   imu_z_max: null           # IMU score at the edge of the known data; null: the model's own
+  coverage_min_samples: 10  # a desired (v, |c|) cell with fewer training samples than this (in
+                            # the model's metadata) glides to the baseline, counted; 0: no check
 
 collect:
   drive: joystick           # joystick: the operator drives (the paper); random: the random
@@ -102,6 +104,9 @@ collect:
   hold_max: 2.0             # s, longest: long enough to reach steady state
   seed: null                # null: a fresh seed each run (it is logged)
   curvature_perturbation: 0.5  # 1/m, route: added to the planner's curvature, +-, per hold
+  speed_top_share: 0.0      # route: share of the holds aimed at speed_max (0: uniform draws)
+  speed_perturbation: 0.0   # m/s, route: added to the planner's speed, +-, per hold, within
+                            # the stop the commanded arc's free path allows
   geofence_m: 2.0           # m, random: farthest from route.file; null: no distance fence;
                             # route: no offset pushes the car past geofence_m - margin
   geofence_polygon: []      # random: [[x, y], ...] fence in the map frame (m); []: none

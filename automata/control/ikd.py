@@ -12,8 +12,11 @@ to the car's limits. Every fallback is counted for the status line.
 
 An ensemble file (``automata train --ensemble K``) also returns its members' spread and the IMU
 window's out-of-range score; the policy then blends the model's command towards the
-baseline's as they rise (``uncertainty_blend``), and counts and reports the blend. A plain
-file runs exactly as before.
+baseline's as they rise (``uncertainty_blend``), and counts and reports the blend. A file
+whose metadata holds its training coverage (``model_coverage``) is blended the same way while
+the desired motion lies where the training data were thin (``controller.coverage_min_samples``):
+such a step counts as uncertain and as outside the coverage. A plain file without the coverage
+runs exactly as before.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from automata.config import CarConfig, ControllerConfig, ImuConfig
 from automata.control.imu_window import ImuWindow
 from automata.control.uncertainty_blend import BlendSettings, UncertaintyBlend, blend, uncertainty
 from automata.messages import Command
+from automata.model_coverage import CoverageFormatError, SampleCoverage
 
 Mode = Literal["baseline", "ablation", "learned"]
 Source = Literal["baseline", "model"]
@@ -119,6 +123,7 @@ class OnnxIkdModel:
         "_binding",
         "_session",
         "command_std",
+        "coverage",
         "desired_input",
         "ensemble",
         "imu_input",
@@ -161,7 +166,12 @@ class OnnxIkdModel:
         self.ensemble: int | None = None
         self.std_ref = (0.0, 0.0)
         self.imu_score_ref = 0.0
-        differences = (*self._ensemble_differences(), *self._differences())
+        self.coverage: SampleCoverage | None = None
+        differences = (
+            *self._ensemble_differences(),
+            *self._coverage_differences(),
+            *self._differences(),
+        )
         if differences:
             raise ModelMismatch(self.path, differences)
         self.imu_input = np.zeros((1, imu_window, len(mi.IMU_CHANNELS)), dtype=np.float32)
@@ -221,6 +231,17 @@ class OnnxIkdModel:
         else:
             self.imu_score_ref = score_ref
         return out
+
+    def _coverage_differences(self) -> list[str]:
+        """Parse the training coverage, if the file has one; what is wrong with it."""
+        text = self.metadata.get(mi.META_COVERAGE)
+        if text is None:
+            return []
+        try:
+            self.coverage = SampleCoverage.from_metadata(text)
+        except CoverageFormatError as e:
+            return [f"{mi.META_COVERAGE}: {e}"]
+        return []
 
     def _differences(self) -> tuple[str, ...]:
         out = []
@@ -317,14 +338,18 @@ class PolicyCounters:
     uncertain: int = 0
     on_baseline: int = 0
     blend_mean: float = 0.0
-    blending: bool = False  # the model is an ensemble: the three above mean something
+    blending: bool = False  # an ensemble or a checked coverage: the ones above mean something
+    # Model steps whose desired motion lay outside the model's training coverage (counted in
+    # ``uncertain`` too); None: the model has no coverage, or the check is off.
+    outside_coverage: int | None = None
 
     def blend_line(self) -> str:
         """The blend's part of the status line ("" for a plain model)."""
         if not self.blending:
             return ""
+        outside = "" if self.outside_coverage is None else f" outside {self.outside_coverage}"
         return (
-            f" uncertain {self.uncertain} on baseline {self.on_baseline} "
+            f" uncertain {self.uncertain}{outside} on baseline {self.on_baseline} "
             f"mean w {self.blend_mean:.2f}"
         )
 
@@ -336,6 +361,7 @@ class IkdPolicy:
         "_blend",
         "_blend_sum",
         "_clamped",
+        "_coverage_min",
         "_imu_ref",
         "_model_steps",
         "_non_finite",
@@ -343,6 +369,7 @@ class IkdPolicy:
         "_on_baseline",
         "_out_of_range",
         "_out_of_range_curvature",
+        "_outside",
         "_stop",
         "_uncertain",
         "curvature_range",
@@ -358,7 +385,11 @@ class IkdPolicy:
         *,
         car: CarConfig,
         blend: BlendSettings | None = None,
+        coverage_min_samples: int = 0,
     ) -> None:
+        """``coverage_min_samples``: the training samples a desired motion's cell needs for
+        the model's command to be used as it is (``controller.coverage_min_samples``); 0, or
+        a model without coverage metadata: no check."""
         if mode == "baseline":
             if model is not None:
                 raise ValueError("baseline mode runs no model")
@@ -376,12 +407,15 @@ class IkdPolicy:
         self._out_of_range_curvature = OUT_OF_RANGE_FACTOR * max(-lo, hi)
         self._model_steps = self._not_ready = self._stop = 0
         self._non_finite = self._out_of_range = self._clamped = 0
-        self._uncertain = self._on_baseline = 0
+        self._uncertain = self._on_baseline = self._outside = 0
         self._blend_sum = 0.0
-        # Only an ensemble file says how sure it is; a plain one runs as it always did.
+        # Only an ensemble file says how sure it is, and a file with its coverage where it
+        # knows the car; a plain one without runs as it always did.
         settings = blend or BlendSettings()
         plain = model is None or model.ensemble is None
-        self._blend = None if plain else UncertaintyBlend(settings)
+        checked = model is not None and model.coverage is not None and coverage_min_samples > 0
+        self._coverage_min = coverage_min_samples if checked else 0
+        self._blend = None if plain and not checked else UncertaintyBlend(settings)
         self._imu_ref = (
             0.0
             if model is None
@@ -396,7 +430,13 @@ class IkdPolicy:
         if controller.model is None:
             raise ModelLoadError(f"controller.model: required in {controller.mode} mode")
         model = OnnxIkdModel(controller.model, controller.mode, imu_rate_hz=imu.rate_hz)
-        return cls(controller.mode, model, car=car, blend=blend_settings(controller))
+        return cls(
+            controller.mode,
+            model,
+            car=car,
+            blend=blend_settings(controller),
+            coverage_min_samples=controller.coverage_min_samples,
+        )
 
     def command(self, desired: Command, imu: ImuWindow | None, now_ns: int) -> PolicyOutput:
         """u for this step from the baseline's ``desired`` u_B and the IMU window at ``now_ns``."""
@@ -445,8 +485,14 @@ class IkdPolicy:
         self, model: OnnxIkdModel, desired: Command, command: Command, clamped: bool, now_ns: int
     ) -> PolicyOutput:
         assert self._blend is not None
-        std = (float(model.command_std[0, 0]), float(model.command_std[0, 1]))
-        u = uncertainty(std, float(model.imu_score[0, 0]), model.std_ref, self._imu_ref)
+        u = 0.0
+        if model.ensemble is not None:
+            std = (float(model.command_std[0, 0]), float(model.command_std[0, 1]))
+            u = uncertainty(std, float(model.imu_score[0, 0]), model.std_ref, self._imu_ref)
+        if self._coverage_min and self._outside_coverage(model, desired):
+            # Where the model never saw the car drive: as unsure as the blend's top.
+            self._outside += 1
+            u = max(u, self._blend.high)
         w = self._blend.update(u, now_ns)
         if u > self._blend.low:
             self._uncertain += 1
@@ -458,6 +504,11 @@ class IkdPolicy:
             blend(command.speed, desired.speed, w), blend(command.curvature, desired.curvature, w)
         )
         return PolicyOutput(out, "model", None, clamped, u, w)
+
+    def _outside_coverage(self, model: OnnxIkdModel, desired: Command) -> bool:
+        """Whether the desired motion's cell held fewer training samples than the minimum."""
+        assert model.coverage is not None
+        return model.coverage.count_at(desired.speed, desired.curvature) < self._coverage_min
 
     def counters(self) -> PolicyCounters:
         """A snapshot of the step counts."""
@@ -472,6 +523,7 @@ class IkdPolicy:
             on_baseline=self._on_baseline,
             blend_mean=self._blend_sum / self._model_steps if self._model_steps else 0.0,
             blending=self._blend is not None,
+            outside_coverage=self._outside if self._coverage_min else None,
         )
 
 

@@ -7,8 +7,9 @@ to ``hold_max``) the collector draws a target speed over [``speed_min``, ``speed
 baseline and a curvature offset over [-``curvature_perturbation``, +] that it adds to the
 planner's chosen curvature, so the recordings cover the speeds and curvatures of the route and
 beyond them, on the terrain the car will drive. Two options push the speeds to the top of the
-range: ``speed_top_share`` of the holds aim at ``speed_max`` itself (a uniform draw rarely
-does, and the planner slows for every turn, so the top speeds are otherwise thin), and a
+range: ``speed_top_share`` of the holds aim at ``speed_max`` itself, on the planner's own
+line (a uniform draw rarely gets there, and the planner slows for every turn and a perturbed
+arc's free path is short, so the top speeds are otherwise thin), and a
 speed offset over [-``speed_perturbation``, +] is added to the planner's speed, as the
 curvature offset is to its curvature. With both at 0 the draws, and so the drive, are as
 without them.
@@ -130,7 +131,10 @@ class RouteCollector:
             # Drawn after the three above and only when set: without the options the
             # sequence of draws, and so a seeded collection, is the same as before them.
             if c.speed_top_share > 0.0 and rng.random() < c.speed_top_share:
+                # On the planner's own line: an offset arc's free path in a corridor is too
+                # short to stop from the top speed, so it would never be reached.
                 self._target = c.speed_max
+                self._offset = 0.0
             if c.speed_perturbation > 0.0:
                 p = c.speed_perturbation
                 self._speed_offset = rng.uniform(-p, p)

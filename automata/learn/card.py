@@ -6,12 +6,13 @@ from the same dictionary.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
 from typing import Any
 
-from automata.model_contract import card_json_path
+from automata.model_contract import META_COVERAGE, card_json_path
 
 
 def card_paths(model_path: Path) -> tuple[Path, Path]:
@@ -96,6 +97,24 @@ def _calibration_rows(cal: dict[str, Any] | None) -> list[str]:
     return rows
 
 
+def _coverage_rows(coverage: dict[str, Any] | None) -> list[str]:
+    """The training inputs' (v_r, |c_r|) histogram: where the model knows the car."""
+    if not coverage:
+        return []
+    v_edges, c_edges = coverage["speed_edges"], coverage["abs_curvature_edges"]
+    bands = [f"{a:g}-{b:g}" for a, b in itertools.pairwise(c_edges)]
+    rows = [
+        "Training samples by achieved speed v_r (m/s, rows) and |c_r| (1/m, columns): the "
+        "policy treats a desired motion in a thin cell as uncertain",
+        "",
+        "| v_r, abs c_r | " + " | ".join(bands) + " |",
+        "|---|" + "---:|" * len(bands),
+    ]
+    for (a, b), counts in zip(itertools.pairwise(v_edges), coverage["counts"], strict=True):
+        rows.append(f"| {a:g}-{b:g} | " + " | ".join(str(n) for n in counts) + " |")
+    return [*rows, ""]
+
+
 def render_markdown(card: dict[str, Any]) -> str:
     model, data, training, export = card["model"], card["data"], card["training"], card["export"]
     stop = "stopped early" if training["stopped_early"] else "all epochs"
@@ -127,6 +146,7 @@ def render_markdown(card: dict[str, Any]) -> str:
         "|---|---:|---|",
         *(f"| {k} | {n} | {_cell(data['rules'][k])} |" for k, n in data["dropped"].items()),
         "",
+        *_coverage_rows(data.get("coverage")),
         "## Training",
         "",
         f"- {training['epochs_run']} epochs ({stop}), best at epoch {training['best_epoch']}, "
@@ -151,7 +171,10 @@ def render_markdown(card: dict[str, Any]) -> str:
         "",
         "Metadata:",
         "",
-        *(f"- `{k}`: {v}" for k, v in model["metadata"].items()),
+        *(
+            f"- `{k}`: {'(the coverage table above)' if k == META_COVERAGE else v}"
+            for k, v in model["metadata"].items()
+        ),
         "",
     ]
     return "\n".join(lines)

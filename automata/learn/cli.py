@@ -35,6 +35,13 @@ AUTO: Final = "auto"
 LATENCY_DECIMALS: Final = 4
 # A bootstrap spread above this (s) is worth a warning: the data hardly show the latency.
 LATENCY_SPREAD_WARN_S: Final = 0.02
+# The top of the speed range is thin when fewer than THIN_TOP_SHARE of the training samples
+# reach TOP_FRACTION of the fastest target speed: there the model extrapolates, and it drives
+# slower than asked (benchmarks/speed_bias.py: the shipped backyard data hold 0.1 % at
+# >= 2.7 m/s, and the model cuts the plan's 2.5 m/s in every sharp turn).
+TOP_SPEED_DEFAULT: Final = 3.0  # m/s: collect.speed_max's default, the paper's top speed
+TOP_FRACTION: Final = 0.8
+THIN_TOP_SHARE: Final = 0.05
 
 
 def configure(parser: argparse.ArgumentParser, name: str) -> None:
@@ -72,6 +79,15 @@ def configure(parser: argparse.ArgumentParser, name: str) -> None:
             help="early stopping: epochs without a better validation loss",
         )
         parser.add_argument("--seed", type=int, default=d.seed)
+        parser.add_argument(
+            "--top-speed",
+            type=float,
+            default=TOP_SPEED_DEFAULT,
+            metavar="M/S",
+            help="the fastest target speed the model will be asked to drive: a warning when "
+            f"under {THIN_TOP_SHARE:.0%} of the training samples reach "
+            f"{TOP_FRACTION:.0%} of it (default {TOP_SPEED_DEFAULT:g}, collect.speed_max's)",
+        )
         parser.add_argument(
             "--ensemble",
             type=int,
@@ -253,6 +269,24 @@ def _print_drops(summary: dict[str, Any]) -> None:
     )
 
 
+def thin_top_warning(ds: Dataset, top_speed: float) -> str | None:
+    """A warning when the training split's achieved speeds hardly reach the top of the
+    range the model will drive (``top_speed``); None when they do."""
+    v = ds.desired[ds.train_index, 0]
+    edge = TOP_FRACTION * top_speed
+    share = float((v >= edge).mean()) if v.size else 0.0
+    if share >= THIN_TOP_SHARE:
+        return None
+    return (
+        f"warning: only {share:.1%} of the training samples reach {edge:.2f} m/s "
+        f"({TOP_FRACTION:.0%} of --top-speed {top_speed:g}; want >= {THIN_TOP_SHARE:.0%}): the "
+        "model extrapolates at the top of its speed range and will drive slower than asked "
+        "there; collect more fast driving (collect.drive: route with collect.speed_top_share, "
+        "README 'Collect training data'). A command outside the model's coverage goes to the "
+        "baseline on the car (controller.coverage_min_samples)"
+    )
+
+
 def _train(args: argparse.Namespace) -> int:
     _check_out(args.out)
     from automata.learn import checkpoint
@@ -269,6 +303,9 @@ def _train(args: argparse.Namespace) -> int:
 
     ds = _load_dataset(args, "blocks")
     _print_drops(ds.summary())
+    thin = thin_top_warning(ds, args.top_speed)
+    if thin is not None:
+        print(thin)
     cfg = TrainConfig(
         max_epochs=args.epochs,
         patience=args.patience,

@@ -38,6 +38,7 @@ from automata.control.sampled_signal import SampledSignal
 from automata.learn.errors import DataError
 from automata.messages import Command, ImuSample, Odometry
 from automata.model_contract import IMU_CHANNELS, IMU_WINDOW, IMU_WINDOW_RATE_HZ
+from automata.model_coverage import SampleCoverage
 from automata.record.errors import RecordError
 from automata.record.reader import RecordingInfo, RecordingReader, sessions
 from automata.record.schema import TOPIC_COMMAND_FINAL, TOPIC_IMU, TOPIC_ODOM
@@ -159,7 +160,13 @@ class Dataset:
             "imu_channels": list(IMU_CHANNELS),
             "imu_rate_hz": IMU_WINDOW_RATE_HZ,
             "sources": [dataclasses.asdict(s) for s in self.sources],
+            "coverage": self.coverage().to_json(),
         }
+
+    def coverage(self) -> SampleCoverage:
+        """Where the training split's inputs (v_r, c_r) lie: what the model learned from."""
+        tr = self.train_index
+        return SampleCoverage.of(self.desired[tr, 0], self.desired[tr, 1])
 
 
 def latency_record(latency_s: float, estimate: LatencyEstimate | None = None) -> dict[str, Any]:

@@ -398,6 +398,7 @@ def export_ensemble(
     dynamic_batch: bool = True,
     created: str | None = None,
     latency: dict[str, Any] | None = None,
+    coverage: dict[str, Any] | None = None,
 ) -> ExportReport:
     """Export the members as one graph, check it against the members one by one in torch on
     (imu, desired) (batch-1 sample by sample, and the dynamic twin in one batch), then write."""
@@ -405,7 +406,7 @@ def export_ensemble(
     for m in members:
         m.eval()
     graph = StackedEnsemble(members, features).eval()
-    meta = model_metadata("learned", data_hash, created, graph.imu_window, latency)
+    meta = model_metadata("learned", data_hash, created, graph.imu_window, latency, coverage)
     meta |= mi.expected_metadata("learned", graph.imu_window, ensemble=graph.k)
     meta[mi.META_STD_REF] = ",".join(repr(x) for x in calibration.std_ref)
     meta[mi.META_IMU_SCORE_REF] = repr(calibration.imu_score_ref)

@@ -32,6 +32,7 @@ from automata.control.ikd import session_options
 from automata.learn.errors import ExportError, ParityError
 from automata.learn.nets import FoldedLearnedIKD, LearnedIKD
 from automata.learn.train import predict
+from automata.model_coverage import SampleCoverage
 
 OPSET: Final = 18
 PARITY_TOLERANCE: Final = 1e-5  # max abs difference, SI units (m/s and 1/m)
@@ -65,11 +66,14 @@ def model_metadata(
     created: str | None = None,
     imu_window: int = mi.IMU_WINDOW,
     latency: dict[str, Any] | None = None,
+    coverage: dict[str, Any] | None = None,
 ) -> dict[str, str]:
     """The metadata_props of an exported model: the contract's keys plus provenance.
 
     ``latency`` is the dataset summary's record (value_s, method, spread_s): the runtime logs
-    it beside the car's measured latency.
+    it beside the car's measured latency. ``coverage``: the summary's (v, |c|) histogram of
+    the training inputs (``model_coverage``), which the policy checks the desired motion
+    against; None (a checkpoint from before it existed): no check.
     """
     meta = mi.expected_metadata(kind, imu_window=imu_window)
     meta[mi.META_DATA_HASH] = data_hash
@@ -79,6 +83,8 @@ def model_metadata(
         spread = latency.get("spread_s")
         if isinstance(spread, int | float):
             meta[mi.META_LATENCY_SPREAD_S] = repr(float(spread))
+    if coverage is not None:
+        meta[mi.META_COVERAGE] = SampleCoverage.from_json(coverage).to_metadata()
     meta[mi.META_CREATED] = created or dt.datetime.now(dt.timezone.utc).isoformat(
         timespec="seconds"
     )
@@ -196,12 +202,13 @@ def export(
     dynamic_batch: bool = True,
     created: str | None = None,
     latency: dict[str, Any] | None = None,
+    coverage: dict[str, Any] | None = None,
 ) -> ExportReport:
     """Export, verify against torch on (imu, desired) and only then write the file(s)."""
     path = checked_target(path, desired)
     model.eval()
     imu_window = int(getattr(model, "imu_window", mi.IMU_WINDOW))
-    meta = model_metadata(kind, data_hash, created, imu_window, latency)
+    meta = model_metadata(kind, data_hash, created, imu_window, latency, coverage)
     imu = np.ascontiguousarray(imu, dtype=np.float32)
     desired = np.ascontiguousarray(desired, dtype=np.float32)
     reference = predict(model, imu, desired)

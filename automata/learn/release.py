@@ -59,6 +59,7 @@ def release(
         desired=val_desired,
         dynamic_batch=dynamic_batch,
         latency=_latency(data),
+        coverage=data.get("coverage"),
     )
     inputs = [mi.INPUT_IMU, mi.INPUT_DESIRED] if kind == "learned" else [mi.INPUT_DESIRED]
     card = _card(report, kind, inputs, mi.OUTPUT_COMMAND, data, training, validation_rmse)
@@ -124,6 +125,7 @@ def release_ensemble(
         desired=val_desired,
         dynamic_batch=dynamic_batch,
         latency=_latency(data),
+        coverage=data.get("coverage"),
     )
     inputs = [mi.INPUT_IMU, mi.INPUT_DESIRED]
     output = ", ".join(mi.ENSEMBLE_OUTPUTS)

@@ -226,7 +226,10 @@ def test_speed_top_share_aims_that_share_of_the_holds_at_speed_max() -> None:
     targets = []
     t = START_NS
     for _ in range(400):
-        targets.append(rc.targets(t)[0])
+        target, offset = rc.targets(t)
+        targets.append(target)
+        if target == 3.0:
+            assert offset == 0.0  # on the planner's own line
         t = rc._until_ns or t  # the next hold
     top = np.mean(np.asarray(targets) == 3.0)
     assert 0.22 < top < 0.38
@@ -320,7 +323,8 @@ def test_a_speed_offset_rides_on_the_plan_and_never_accumulates() -> None:
     sent = []
     for _ in range(round(2.9 * 40)):
         out = rc.propose(world.inputs(), world.now_ns, sup.last_output)
-        assert out.command is not None and out.decision is not None
+        assert out.command is not None
+        assert out.decision is not None
         plan = out.decision.command.speed
         assert out.command.speed == pytest.approx(plan + rc.speed_offset, abs=1e-9)
         assert out.status.speed_offset == pytest.approx(rc.speed_offset)
