@@ -49,6 +49,7 @@ from automata.bench.car_model import CarState
 from automata.bench.experiment import CARROT_DISTANCE, collection_seed, lap_seed
 from automata.bench.fast import CollectDrive, LapSpec, TrackName, bench_config, run_collection
 from automata.bench.track import CORRIDOR_WIDTH
+from automata.config import Config
 from automata.control.ikd import Mode, OnnxIkdModel, model_kind
 from automata.control.step import StepResult
 from automata.learn.dataset import Dataset, DatasetConfig, dataset_from_sessions, read_sessions
@@ -84,7 +85,12 @@ def _ratio(num: F64, den: F64) -> float | None:
 
 
 def _lap_steps(
-    track: TrackName, mode: Mode, model: Path | None, speed: float, trial: int
+    track: TrackName,
+    mode: Mode,
+    model: Path | None,
+    speed: float,
+    trial: int,
+    base: Config | None = None,
 ) -> tuple[dict[str, F64], dict[str, float]]:
     from automata.bench.fast import run_lap
 
@@ -110,7 +116,7 @@ def _lap_steps(
         corridor_width=CORRIDOR_WIDTH,
         carrot_distance=CARROT_DISTANCE,
     )
-    r = run_lap(spec, observe=observe)
+    r = run_lap(spec, base=base, observe=observe)
     a = np.asarray(rows, dtype=np.float64).reshape(-1, 5)
     v = np.asarray(truth, dtype=np.float64)
     achieved = np.full(v.shape, np.nan)
@@ -137,7 +143,11 @@ def _lap_steps(
 
 
 def drive_table(
-    track: TrackName, speed: float, trials: Sequence[int], model: Path
+    track: TrackName,
+    speed: float,
+    trials: Sequence[int],
+    model: Path,
+    base: Config | None = None,
 ) -> dict[str, Any]:
     """Per controller: the laps and, per (plan speed, |plan curvature|) band, the ratios."""
     out: dict[str, Any] = {}
@@ -146,7 +156,7 @@ def drive_table(
         parts: list[dict[str, F64]] = []
         laps = []
         for k in trials:
-            steps, lap = _lap_steps(track, mode, path, speed, k)
+            steps, lap = _lap_steps(track, mode, path, speed, k, base)
             parts.append(steps)
             laps.append(lap | {"trial": k})
         s = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
@@ -409,6 +419,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="DIR",
         help="train the learned model of the data into DIR and measure it instead of --model",
     )
+    ap.add_argument(
+        "--set-lap",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="the laps' config overrides (controller.coverage_min_samples=0)",
+    )
     ap.add_argument("--epochs", type=int, default=50)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -426,7 +443,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             model = _train(files, args.train, args.epochs, args.latency)
         figures["model"] = str(model)
         if args.trials:
-            figures["drive"] = drive_table(args.track, args.speed, args.trials, model)
+            lap_set = _overrides(args.set_lap)
+            base = bench_config(**lap_set) if lap_set else None
+            figures["drive"] = drive_table(args.track, args.speed, args.trials, model, base)
+            figures["lap_overrides"] = lap_set
         if files:
             signals = read_sessions(files)
             cfg = DatasetConfig() if args.latency is None else DatasetConfig(latency_s=args.latency)

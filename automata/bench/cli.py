@@ -567,6 +567,13 @@ def _configure_wire_collect(p: argparse.ArgumentParser) -> None:
     p.add_argument("--minutes", type=float, default=10.0, help="wall time (default 10)")
     p.add_argument("--track", choices=TRACK_CHOICES, default="backyard")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--set",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="more config keys for the process, e.g. collect.speed_top_share=0.5",
+    )
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
@@ -585,7 +592,10 @@ def _run_wire_collect(args: argparse.Namespace) -> int:
             track=args.track,
             seed=args.seed,
             carrot_distance=CARROT_DISTANCE,
+            overrides=dict(kv.partition("=")[::2] for kv in args.set),
         )
+    except ConfigError as e:
+        return _fail("wire-collect", str(e), exit_codes.USAGE)
     except WireCollectError as e:
         return _fail("wire-collect", str(e), exit_codes.FAILURE)
     if args.json:

@@ -16,6 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
+import numpy as np
+import numpy.typing as npt
+
 from automata.bench.fast import COLLECT_STUCK_S, TRACKS, CollectDrive, TrackName, track_for
 from automata.bench.sim_world import SimWorld
 from automata.bench.simulator import SimConfig, Simulator
@@ -23,6 +26,8 @@ from automata.bench.terrain import Terrain
 from automata.bench.track import CORRIDOR_WIDTH
 from automata.bench.wire import READY_LINE, START_TIMEOUT_S, RuntimeProcess, Wire, WireThread
 from automata.config import load, shipped
+
+TOP_FRACTION = 0.9  # of collect.speed_max: the top of the collection's range
 
 
 class WireCollectError(RuntimeError):
@@ -39,6 +44,11 @@ class WireCollectReport:
     failures: tuple[tuple[str, str], ...]  # (turn, kind): a wall touched, or stuck
     recordings: int  # MCAP files the process wrote
     last_status: str
+    commands: int = 0  # commands the recordings hold (/command/final)
+    # Their share at or above TOP_FRACTION of collect.speed_max: how much of the data is
+    # at the top of the range the model will be asked to drive.
+    top_share: float = 0.0
+    speed_max: float = 0.0
 
     @property
     def collisions(self) -> int:
@@ -52,7 +62,9 @@ class WireCollectReport:
                 f"{self.track} track, {self.minutes:.1f} min",
                 f"  {self.distance_m:.0f} m in {self.sim_seconds:.0f} s; walls touched: "
                 f"{self.collisions}; failures: {fails}",
-                f"  recordings: {self.recordings} file(s)",
+                f"  recordings: {self.recordings} file(s), {self.commands} commands, "
+                f"{100 * self.top_share:.1f} % at >= {TOP_FRACTION:.0%} of speed_max "
+                f"({TOP_FRACTION * self.speed_max:.2f} m/s)",
                 f"  last status: {self.last_status}",
             ]
         )
@@ -65,9 +77,11 @@ def run_wire_collect(
     track: TrackName = "backyard",
     seed: int = 0,
     carrot_distance: float | None = None,
+    overrides: dict[str, str] | None = None,
 ) -> WireCollectReport:
-    """Collect for ``minutes`` of wall time with the real process; what the car hit."""
-    cfg = load(shipped("bench"))
+    """Collect for ``minutes`` of wall time with the real process; what the car hit.
+    ``overrides``: more dotted config keys for the process (``collect.speed_top_share``)."""
+    cfg = load(shipped("bench"), overrides=dict(overrides or {}))
     setup = TRACKS[track]
     walls = track_for(setup.route_file, CORRIDOR_WIDTH)
     terrain = Terrain.generate(setup.layout, seed, 0)
@@ -79,16 +93,17 @@ def run_wire_collect(
     with TemporaryDirectory(prefix="automata-wire-collect-") as tmp:
         directory = Path(tmp)
         bench = WireThread(lambda: Wire(world, directory, car=cfg.car, seed=seed))
-        overrides = {
+        keys = {
+            **(overrides or {}),
             "collect.drive": drive,
             "collect.seed": str(seed),
             "route.file": str(setup.route_file),
         }
         if carrot_distance is not None:
-            overrides["controller.carrot_distance"] = str(carrot_distance)
+            keys["controller.carrot_distance"] = str(carrot_distance)
         with bench:
-            overrides |= bench.wire.overrides()
-            with RuntimeProcess("collect", overrides) as proc:
+            keys |= bench.wire.overrides()
+            with RuntimeProcess("collect", keys) as proc:
                 proc.wait_for_line(READY_LINE, START_TIMEOUT_S)
                 t0, start_s, start_m = time.monotonic(), sim.time, sim.distance
                 # A wall touched is recorded by the simulator itself; the wait ends early
@@ -103,7 +118,9 @@ def run_wire_collect(
                     "",
                 )
                 proc.terminate()
-            recordings = len(list(bench.wire.recordings.glob("*.mcap")))
+            files = sorted(bench.wire.recordings.glob("*.mcap"))
+            speeds = _command_speeds(files)
+    top = cfg.collect.speed_max
     return WireCollectReport(
         drive=drive,
         track=track,
@@ -111,6 +128,23 @@ def run_wire_collect(
         sim_seconds=sim_seconds,
         distance_m=distance,
         failures=tuple((f.turn, f.kind) for f in world.failures),
-        recordings=recordings,
+        recordings=len(files),
         last_status=status.split(": ", 1)[-1],
+        commands=int(speeds.size),
+        top_share=float(np.mean(speeds >= TOP_FRACTION * top)) if speeds.size else 0.0,
+        speed_max=top,
     )
+
+
+def _command_speeds(files: list[Path]) -> npt.NDArray[np.float64]:
+    """The speed of every command the recordings hold (none: an empty array)."""
+    from automata.learn.dataset import read_sessions  # numpy only: no torch
+    from automata.learn.errors import DataError
+
+    if not files:
+        return np.empty(0)
+    try:
+        sessions = read_sessions(files)
+    except DataError:
+        return np.empty(0)
+    return np.concatenate([s.cmd[:, 0] for s in sessions])

@@ -20,6 +20,7 @@ from wire_scenarios import (
     states_since,
 )
 
+from automata import exit_codes
 from automata.bench.wire import READY_LINE
 from automata.messages import Command, ImuSample, Odometry
 from automata.record import schema
@@ -111,11 +112,23 @@ def test_wire_collect_drives_between_the_walls_and_records(
     from automata.cli import main
 
     argv = ["bench", "wire-collect", "--drive", "route", "--minutes", "0.15", "--json"]
+    argv += ["--set", "collect.speed_top_share=0.5"]
     assert main(argv) == 0
     report = json.loads(capsys.readouterr().out)
+    # The recordings' commands, 40 Hz over at least 9 s, and their share at the top.
+    assert report["commands"] >= 0.15 * 60 * 40 * 0.9
+    assert 0.0 <= report["top_share"] <= 1.0
+    assert report["speed_max"] == 3.0
     assert (report["drive"], report["track"]) == ("route", "backyard")
     assert report["minutes"] >= 0.15
     assert report["distance_m"] > 5.0  # it drove the route, not stood at the start
     assert report["collisions"] == 0, report["failures"]
     assert report["recordings"] >= 1
     assert "| route" in report["last_status"]  # the collector's counters, from the process
+
+
+def test_wire_collect_refuses_an_unknown_key_before_it_starts() -> None:
+    from automata.cli import main
+
+    argv = ["bench", "wire-collect", "--minutes", "0.1", "--set", "collect.no_such_key=1"]
+    assert main(argv) == exit_codes.USAGE
