@@ -273,8 +273,12 @@ class ControllerConfig:
     # A model whose metadata holds its training inputs' (v, |c|) histogram (automata train
     # writes it): a desired motion in a cell with fewer samples than this, or beyond the
     # grid, is outside what the model knows, so its command glides to the baseline's (as an
-    # uncertain ensemble's, uncertainty_blend_time) and the step is counted. 0: no check.
-    coverage_min_samples: int = _num(10, 0, 1_000_000)
+    # uncertain ensemble's, uncertainty_blend_time) and the step is counted. 0: no check, the
+    # default: the plan asks for motions the car never achieves (its top speed less the drag,
+    # the sharpest arcs at speed), where a model trained on fast data still holds the pace
+    # and fails fewer turns than the baseline it would glide to (benchmarks/speed_bias.py;
+    # README, "Train a model").
+    coverage_min_samples: int = _num(0, 0, 1_000_000)
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,7 +11,8 @@ Four measurements, each printed as a table (``--json``: one object):
   same seeds. Per control step: the plan's u_B (v_B, c_B), the policy's speed (the model's,
   clamped), the speed sent (after the supervisor's cap) and the car's true ground speed one
   actuation later. Per band of plan speed and of |c_B|: sent / plan, model / plan, the share
-  of steps where the cap cut the model's speed, and achieved / plan. Lap time and mean ground
+  of steps where the supervisor sent less than the model's speed (its ramps or its free-path
+  cap) and where the cap itself bound, and achieved / plan. Lap time and mean ground
   speed per controller.
 - **validation**: the model on the validation split of training data (``--data``, or a fresh
   collection of ``--collect-minutes`` as the experiment collects: seed 0's first session,
@@ -52,7 +53,13 @@ from automata.bench.track import CORRIDOR_WIDTH
 from automata.config import Config
 from automata.control.ikd import Mode, OnnxIkdModel, model_kind
 from automata.control.step import StepResult
-from automata.learn.dataset import Dataset, DatasetConfig, dataset_from_sessions, read_sessions
+from automata.learn.dataset import (
+    Dataset,
+    DatasetConfig,
+    build_dataset,
+    dataset_from_sessions,
+    read_sessions,
+)
 
 F64 = npt.NDArray[np.float64]
 
@@ -68,7 +75,7 @@ ACT_STEPS = 10
 RATE_HZ = 40  # the bench config's control rate: step k is at k / 40 s into the lap
 # Around a failure (a wall touched, a stuck car) the achieved speed is the restart's, not the
 # controller's: s before the failure and after it that are left out of the achieved figures.
-FAILURE_PAD_S = (1.0, 2.0)
+FAILURE_PAD_S = (0.5, 1.0)
 
 
 def _band(edges: Sequence[float], i: int) -> str:
@@ -171,6 +178,7 @@ def drive_table(
                 if n == 0:
                     continue
                 cut = s["sent_v"][m] < s["policy_v"][m] - 1e-6
+                capped = cut & (s["sent_v"][m] >= s["cap"][m] - 1e-6)
                 act = m & np.isfinite(s["achieved_v"])
                 bands.append(
                     {
@@ -179,7 +187,8 @@ def drive_table(
                         "steps": n,
                         "sent_over_plan": _ratio(s["sent_v"][m], s["plan_v"][m]),
                         "policy_over_plan": _ratio(s["policy_v"][m], s["plan_v"][m]),
-                        "cap_cut_share": round(float(cut.mean()), 3),
+                        "supervisor_cut_share": round(float(cut.mean()), 3),
+                        "cap_cut_share": round(float(capped.mean()), 3),
                         "achieved_over_plan": _ratio(s["achieved_v"][act], s["plan_v"][act]),
                     }
                 )
@@ -337,6 +346,26 @@ def _train(files: list[Path], out: Path, epochs: int, latency: float | None) -> 
     return report.models.learned
 
 
+def _with_coverage(model: Path, ds: Dataset, out: Path) -> Path:
+    """A copy of ``model`` with the coverage of its own training data in its metadata (as
+    ``automata train`` now writes it): the data must be the model's (its data hash)."""
+    import onnx
+
+    from automata import model_contract as mi
+
+    proto = onnx.load(str(model))
+    meta = {p.key: p.value for p in proto.metadata_props}
+    if meta.get(mi.META_DATA_HASH) != ds.content_hash:
+        raise SystemExit(
+            f"{model}: trained on {meta.get(mi.META_DATA_HASH)}, the data are {ds.content_hash}"
+        )
+    entry = proto.metadata_props.add()
+    entry.key, entry.value = mi.META_COVERAGE, ds.coverage().to_metadata()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save_model(proto, str(out))
+    return out
+
+
 def _overrides(pairs: Sequence[str]) -> dict[str, object]:
     out: dict[str, object] = {}
     for pair in pairs:
@@ -359,12 +388,15 @@ def _print(figures: dict[str, Any]) -> None:
                 f"drive {mode}: laps {laps}; sent/plan at v_B >= 2 {t['sent_over_plan_ge_2']}, "
                 f"achieved/plan {t['achieved_over_plan_ge_2']}"
             )
-            print("  plan v     |c_B|     steps  sent/plan model/plan cap-cut achieved/plan")
+            print(
+                "  plan v     |c_B|     steps  sent/plan model/plan sup-cut cap-cut achieved/plan"
+            )
             for b in t["bands"]:
                 print(
                     f"  {b['plan_speed']:<10} {b['plan_abs_curvature']:<9} {b['steps']:5d}  "
                     f"{b['sent_over_plan']!s:>9} {b['policy_over_plan']!s:>10} "
-                    f"{b['cap_cut_share']:7.3f} {b['achieved_over_plan']!s:>13}"
+                    f"{b['supervisor_cut_share']:7.3f} {b['cap_cut_share']:7.3f} "
+                    f"{b['achieved_over_plan']!s:>13}"
                 )
     v = figures.get("validation")
     if v:
@@ -426,6 +458,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="the laps' config overrides (controller.coverage_min_samples=0)",
     )
+    ap.add_argument(
+        "--attach-coverage",
+        type=Path,
+        default=None,
+        metavar="OUT.onnx",
+        help="write a copy "
+        "of --model with the coverage of the data (its own training data, by its hash) and "
+        "measure that",
+    )
     ap.add_argument("--epochs", type=int, default=50)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -441,6 +482,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         model: Path = args.model
         if args.train is not None:
             model = _train(files, args.train, args.epochs, args.latency)
+        elif args.attach_coverage is not None:
+            cfg0 = (
+                DatasetConfig() if args.latency is None else DatasetConfig(latency_s=args.latency)
+            )
+            model = _with_coverage(model, build_dataset(files, cfg0), args.attach_coverage)
         figures["model"] = str(model)
         if args.trials:
             lap_set = _overrides(args.set_lap)

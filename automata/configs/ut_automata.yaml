@@ -90,7 +90,7 @@ controller:
   uncertainty_high: 3.0     # u from which the command is the baseline's
   uncertainty_blend_time: 0.2  # s: the shortest full swing of that weight (a blend, not a jump)
   imu_z_max: null           # IMU score at the edge of the known data; null: the model's own
-  coverage_min_samples: 10  # a desired (v, |c|) cell with fewer training samples than this (in
+  coverage_min_samples: 0   # a desired (v, |c|) cell with fewer training samples than this (in
                             # the model's metadata) glides to the baseline, counted; 0: no check
 
 collect:

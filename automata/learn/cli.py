@@ -37,11 +37,13 @@ LATENCY_DECIMALS: Final = 4
 LATENCY_SPREAD_WARN_S: Final = 0.02
 # The top of the speed range is thin when fewer than THIN_TOP_SHARE of the training samples
 # reach TOP_FRACTION of the fastest target speed: there the model extrapolates, and it drives
-# slower than asked (benchmarks/speed_bias.py: the shipped backyard data hold 0.1 % at
-# >= 2.7 m/s, and the model cuts the plan's 2.5 m/s in every sharp turn).
+# slower than asked (benchmarks/speed_bias.py at 2.5 m/s on the bench's backyard: the shipped
+# data hold 0.6 % of their samples at >= 2.0 m/s and the model sends 0.95 of the plan's
+# speed, 0.81 in the sharpest turns; route data with speed_top_share 0.5 hold 4.4 % and the
+# model sends 1.05 of it).
 TOP_SPEED_DEFAULT: Final = 3.0  # m/s: collect.speed_max's default, the paper's top speed
 TOP_FRACTION: Final = 0.8
-THIN_TOP_SHARE: Final = 0.05
+THIN_TOP_SHARE: Final = 0.02
 
 
 def configure(parser: argparse.ArgumentParser, name: str) -> None:
