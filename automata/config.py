@@ -301,8 +301,10 @@ class CollectConfig:
     curvature_perturbation: float = _num(0.5, 0.0, 10.0)
     # route: the share of holds whose target speed is speed_max instead of a uniform draw, on
     # the planner's own line (no curvature offset), so the top of the range is driven on every
-    # straight the free path allows (0: uniform draws only).
-    speed_top_share: float = _num(0.0, 0.0, 1.0)
+    # straight the free path allows (0: uniform draws only). On the bench's backyard 0.5
+    # gives a median command of 1.18 m/s against 0.85 and 3.5x the samples at 2-2.4 m/s, and
+    # the model trained on it holds the plan's pace (benchmarks/speed_bias.py, README).
+    speed_top_share: float = _num(0.5, 0.0, 1.0)
     # route: m/s added to the planner's speed, drawn uniformly in [-p, p] every hold; a
     # faster command is lowered to what the commanded arc's free path stops from, as the
     # planner's own is. 0: none.

@@ -104,7 +104,8 @@ collect:
   hold_max: 2.0             # s, longest: long enough to reach steady state
   seed: null                # null: a fresh seed each run (it is logged)
   curvature_perturbation: 0.5  # 1/m, route: added to the planner's curvature, +-, per hold
-  speed_top_share: 0.0      # route: share of the holds aimed at speed_max (0: uniform draws)
+  speed_top_share: 0.5      # route: share of the holds aimed at speed_max, on the planner's
+                            # own line (0: uniform draws only)
   speed_perturbation: 0.0   # m/s, route: added to the planner's speed, +-, per hold, within
                             # the stop the commanded arc's free path allows
   geofence_m: 2.0           # m, random: farthest from route.file; null: no distance fence;

@@ -54,7 +54,9 @@ def start_car() -> IdealCar:
 
 
 def test_targets_hold_within_their_bounds_on_virtual_time() -> None:
-    cfg = route_config(speed_min=0.5, speed_max=2.5, curvature_perturbation=0.4)
+    cfg = route_config(
+        speed_min=0.5, speed_max=2.5, curvature_perturbation=0.4, speed_top_share=0.0
+    )
     rc = collector(cfg, seed=11)
     changes: list[tuple[int, float, float]] = []
     for k in range(10 * 60 * 40):  # ten minutes at 40 Hz
@@ -100,7 +102,7 @@ def test_without_excitation_it_commands_exactly_the_baseline() -> None:
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_a_perturbation_never_leaves_less_free_path_than_the_stop_needs(seed: int) -> None:
-    cfg = route_config()
+    cfg = route_config(speed_top_share=0.0)  # every hold perturbed (top holds are not)
     check = ArcClearance(
         cfg.car, cfg.controller, mount_x=cfg.lidar.mount_x, reaction_time=cfg.collect.reaction_time
     )
@@ -207,7 +209,9 @@ def test_without_the_speed_options_the_draws_are_the_uniform_ones() -> None:
     # at 0 no extra number is drawn.
     import random
 
-    cfg = route_config(speed_min=0.0, speed_max=3.0, curvature_perturbation=0.5)
+    cfg = route_config(
+        speed_min=0.0, speed_max=3.0, curvature_perturbation=0.5, speed_top_share=0.0
+    )
     rc = collector(cfg, seed=5)
     rng = random.Random(5)
     t = START_NS
