@@ -3,33 +3,34 @@
     .venv/bin/python benchmarks/speed_bias.py [--model models/backyard_learned.onnx]
         [--track backyard] [--speed 2.5] [--trials 0 1 2] [--data FILE ...]
         [--collect-minutes M] [--sessions N] [--drive random|route] [--set KEY=VALUE ...]
-        [--train DIR] [--json]
+        [--train DIR | --attach-coverage OUT.onnx] [--set-lap KEY=VALUE ...] [--json]
 
 Four measurements, each printed as a table (``--json``: one object):
 
 - **drive**: fast-mode laps (as ``automata bench lap``) of the baseline and the model on the
   same seeds. Per control step: the plan's u_B (v_B, c_B), the policy's speed (the model's,
-  clamped), the speed sent (after the supervisor's cap) and the car's true ground speed one
+  clamped), the speed sent (after the supervisor) and the car's true ground speed one
   actuation later. Per band of plan speed and of |c_B|: sent / plan, model / plan, the share
   of steps where the supervisor sent less than the model's speed (its ramps or its free-path
-  cap) and where the cap itself bound, and achieved / plan. Lap time and mean ground
-  speed per controller.
+  cap) and where the cap itself bound, and achieved / plan (steps near a failure left out).
 - **validation**: the model on the validation split of training data (``--data``, or a fresh
-  collection of ``--collect-minutes`` as the experiment collects: seed 0's first session,
-  ``--drive``): per band of achieved speed v_r, the data's own command - motion (v_c - v_r),
-  the model's error (v_hat - v_c) and its answer against the motion (v_hat - v_r), overall and
-  split by phase (accelerating, steady, braking: the achieved speed's slope over the sample's
-  neighbours beyond +-ACCEL_PHASE m/s^2). With ``--train DIR`` the learned model is trained on
-  that data as the experiment trains it (seed 0) and measured in place of ``--model``; ``--set``
-  changes the collection's config (``collect.speed_top_share=0.5``).
-- **latency**: per phase, v_r - v_c averaged over the fast samples at each latency shift of
-  the dataset (samples at v_r >= LATENCY_FROM), and the shift where it crosses zero: how far
-  the motion lags its command speeding up against slowing down.
+  collection of ``--collect-minutes`` as the experiment collects on ``--track``, seed 0's
+  sessions, ``--drive``): per band of achieved speed v_r, the data's own command - motion
+  (v_c - v_r), the model's error (v_hat - v_c) and its answer against the motion
+  (v_hat - v_r), overall and per phase (accelerating, steady, braking: the achieved speed's
+  slope over the sample's neighbours beyond +-ACCEL_PHASE m/s^2).
+- **latency**: per phase, v_r - v_c averaged over the samples at v_r >= LATENCY_FROM at each
+  latency shift of the dataset, and the shift where it crosses zero: how far the motion lags
+  its command speeding up against slowing down.
 - **coverage**: the samples' 2-D histogram, command speed v_c x |c_c|, and the share of the
   commands sent at or above 90 % of ``collect.speed_max``.
 
-Figures, not a test. Run on the 2-core dev machine: about a minute per 10 simulated minutes
-of collection, a few seconds per lap.
+``--train DIR`` trains the learned model on the data as the experiment does (seed 0) and
+measures it in place of ``--model``; ``--attach-coverage`` measures a copy of ``--model`` with
+its own data's coverage in its metadata; ``--set`` changes the collection's config
+(``collect.speed_top_share=0.5``), ``--set-lap`` the laps' (``controller.coverage_min_samples=0``).
+Figures, not a test. On the 2-core dev machine: about a minute per 10 simulated minutes of
+collection, one to two minutes per training, a few seconds per lap.
 """
 
 from __future__ import annotations
@@ -310,22 +311,28 @@ def coverage_table(ds: Dataset, commands: F64, speed_max: float) -> dict[str, An
 
 
 def _collect(
-    minutes: float, drive: CollectDrive, out: Path, sessions: int, overrides: dict[str, object]
+    minutes: float,
+    drive: CollectDrive,
+    out: Path,
+    sessions: int,
+    overrides: dict[str, object],
+    track: TrackName = "backyard",
 ) -> tuple[list[Path], dict[str, Any]]:
-    """The experiment's collection on the walled backyard: its seeds, ``sessions`` recordings
-    of ``minutes / sessions`` each, with the bench config's ``overrides``."""
+    """The experiment's collection on a walled track (the backyard's, or the hall's own):
+    its seeds, ``sessions`` recordings of ``minutes / sessions`` each, with the bench
+    config's ``overrides``."""
     files: list[Path] = []
     touched = stuck = 0
     for k in range(sessions):
         r = run_collection(
             out,
             minutes=minutes / sessions,
-            seed=collection_seed(0, k),
+            seed=collection_seed(0, k, None if track == "backyard" else track),
             terrain_seed=0,
             base=bench_config(**overrides) if overrides else None,
             prefix=f"collect-s{k}",
             drive=drive,
-            track="backyard",
+            track=track,
             corridor_width=CORRIDOR_WIDTH,
             carrot_distance=CARROT_DISTANCE,
         )
@@ -475,7 +482,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         files = list(args.data)
         if args.collect_minutes > 0:
             got, info = _collect(
-                args.collect_minutes, args.drive, Path(tmp), args.sessions, _overrides(args.set)
+                args.collect_minutes,
+                args.drive,
+                Path(tmp),
+                args.sessions,
+                _overrides(args.set),
+                args.track,
             )
             files += got
             figures["collection"] = info
