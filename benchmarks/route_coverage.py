@@ -35,11 +35,12 @@ from automata.learn.dataset import read_sessions
 TOP_SHARE = 0.9  # of collect.speed_max: the goal's top of the range
 GOAL = 0.10  # share of the commands at the top
 
+# Every variant states both options: the config's defaults are one of them.
 VARIANTS: dict[str, dict[str, object]] = {
-    "uniform": {},
-    "top 0.3": {"collect.speed_top_share": 0.3},
-    "top 0.5": {"collect.speed_top_share": 0.5},
-    "speed +-0.5": {"collect.speed_perturbation": 0.5},
+    "uniform": {"collect.speed_top_share": 0.0, "collect.speed_perturbation": 0.0},
+    "top 0.3": {"collect.speed_top_share": 0.3, "collect.speed_perturbation": 0.0},
+    "top 0.5": {"collect.speed_top_share": 0.5, "collect.speed_perturbation": 0.0},
+    "speed +-0.5": {"collect.speed_top_share": 0.0, "collect.speed_perturbation": 0.5},
     "top 0.3, speed +-0.5": {
         "collect.speed_top_share": 0.3,
         "collect.speed_perturbation": 0.5,
@@ -48,7 +49,7 @@ VARIANTS: dict[str, dict[str, object]] = {
         "collect.speed_top_share": 0.5,
         "collect.speed_perturbation": 0.5,
     },
-    "from 2.0 m/s": {"collect.speed_min": 2.0},
+    "from 2.0 m/s": {"collect.speed_min": 2.0, "collect.speed_top_share": 0.0},
 }
 
 
