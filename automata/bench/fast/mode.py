@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from automata import config as config_mod
+from automata.bench.sim.car_model import CarState
 from automata.bench.sim.failures import COLLECT_STUCK_S, Failure
 from automata.bench.sim.simulator import SimConfig, Simulator
 from automata.bench.sim.terrain import BACKYARD
@@ -40,7 +41,7 @@ from automata.config import Config, with_target_speed
 from automata.control.collect_status import CollectCounters
 from automata.control.controller import Controller
 from automata.control.ikd import Mode
-from automata.control.step import StepInputs
+from automata.control.step import StepInputs, StepResult
 from automata.control.teleop import CollectStep
 from automata.messages import STOP, Command, ImuSample, Odometry, Pose, Scan
 from automata.record import schema
@@ -241,8 +242,13 @@ def run_lap(
     spec: LapSpec,
     *,
     base: Config | None = None,
+    observe: Callable[[StepResult, CarState], None] | None = None,
 ) -> LapResult:
-    """Drive one lap from rest at the start line; see the module docstring for the schedule."""
+    """Drive one lap from rest at the start line; see the module docstring for the schedule.
+
+    ``observe`` is called after every control step with its result and the car's true state
+    (how a benchmark reads the plan, the policy's and the sent command against the motion).
+    """
     cfg = lap_config(spec, base)
     setup = WORLDS[spec.track]
     track = track_for(setup.route_file, spec.corridor_width)
@@ -299,6 +305,8 @@ def run_lap(
             command_speeds.append(command.speed)
             if result.decision is not None:
                 plan_speeds.append(result.decision.command.speed)
+            if observe is not None:
+                observe(result, sim.state)
             loc = sim.location
             if loc is not None:
                 offsets.append(abs(loc.offset))
