@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any, Final, Literal
 
+import numpy as np
+
 from automata import exit_codes
 from automata.latency import LatencyError, estimate_latency
 from automata.learn.dataset import (
@@ -283,6 +285,38 @@ def _print_drops(summary: dict[str, Any]) -> None:
     )
 
 
+# The paper trained on 30 minutes of driving; a model from much less has seen too few of the
+# terrain's moments to be trusted at speed.
+ADVISED_MINUTES: Final = 30.0
+# Commands dropped as standing or creeping (the low_speed rule) beyond this share of them: the
+# drive spent its time slow, not where the model will drive.
+SLOW_SHARE_WARN: Final = 0.2
+
+
+def data_warnings(ds: Dataset) -> list[str]:
+    """What a newcomer should know about the data before trusting the model: too few minutes
+    of driving, too many commands dropped as slow."""
+    out = []
+    minutes = 0.0
+    for k in np.unique(ds.session):
+        t = ds.t_ns[ds.session == k]
+        minutes += float(t.max() - t.min()) / 60e9 if t.size else 0.0
+    if minutes < ADVISED_MINUTES:
+        out.append(
+            f"warning: {minutes:.1f} minutes of driving, {minutes / ADVISED_MINUTES:.0%} of the "
+            f"advised {ADVISED_MINUTES:g} (the paper's): the model has seen little of the "
+            "terrain; collect more before driving it fast"
+        )
+    slow = ds.drops.get("low_speed", 0)
+    if ds.candidates and slow / ds.candidates > SLOW_SHARE_WARN:
+        out.append(
+            f"warning: {slow / ds.candidates:.0%} of the commands were dropped as slow "
+            f"(under {ds.config.min_speed:g} m/s, where curvature is ill-defined): the drive "
+            "stood or crept much of its time; drive at speed for longer"
+        )
+    return out
+
+
 def thin_top_warning(ds: Dataset, top_speed: float) -> str | None:
     """A warning when the training split's achieved speeds hardly reach the top of the
     range the model will drive (``top_speed``); None when they do."""
@@ -296,8 +330,8 @@ def thin_top_warning(ds: Dataset, top_speed: float) -> str | None:
         f"({TOP_FRACTION:.0%} of --top-speed {top_speed:g}; want >= {THIN_TOP_SHARE:.0%}): the "
         "model extrapolates at the top of its speed range and will drive slower than asked "
         "there; collect more fast driving (collect.drive: route with collect.speed_top_share, "
-        "README 'Collect training data'). A command outside the model's coverage goes to the "
-        "baseline on the car (controller.coverage_min_samples)"
+        "docs/guide.md, 'Collect training data'). A command outside the model's coverage goes "
+        "to the baseline on the car (controller.coverage_min_samples)"
     )
 
 
@@ -318,8 +352,8 @@ def _train(args: argparse.Namespace) -> int:
     ds = _load_dataset(args, "blocks")
     _print_drops(ds.summary())
     thin = thin_top_warning(ds, args.top_speed)
-    if thin is not None:
-        print(thin)
+    for warning in [*data_warnings(ds), *([] if thin is None else [thin])]:
+        print(warning)
     cfg = TrainConfig(
         max_epochs=args.epochs,
         patience=args.patience,

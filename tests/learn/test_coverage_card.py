@@ -104,3 +104,20 @@ def test_train_warns_when_the_top_speeds_are_thin(synthetic_dataset: Dataset) ->
     # The dataset is what it is: only the training split counts.
     val_only = dataclasses.replace(ds, val=np.ones_like(ds.val))
     assert thin_top_warning(val_only, slow / TOP_FRACTION) is not None
+
+
+def test_train_warns_of_few_minutes_and_of_a_drive_spent_slow(synthetic_dataset: Dataset) -> None:
+    from automata.learn.cli import ADVISED_MINUTES, data_warnings
+
+    ds = synthetic_dataset
+    minutes = sum(
+        float(ds.t_ns[ds.session == k].max() - ds.t_ns[ds.session == k].min()) / 60e9
+        for k in np.unique(ds.session)
+    )
+    assert minutes < ADVISED_MINUTES  # the synthetic drive is short
+    warnings = data_warnings(ds)
+    assert any(f"{minutes:.1f} minutes of driving" in w for w in warnings)
+    slow = dataclasses.replace(ds, drops={**ds.drops, "low_speed": ds.candidates // 2})
+    assert any("50% of the commands were dropped as slow" in w for w in data_warnings(slow))
+    brisk = dataclasses.replace(ds, drops={**ds.drops, "low_speed": 0})
+    assert not any("dropped as slow" in w for w in data_warnings(brisk))
