@@ -281,7 +281,8 @@ class Runtime:
         view = self.assembly.view
         if view is not None:
             stats = view.stats()
-            parts.append(status.Part("viz", stats.line(), dataclasses.asdict(stats)))
+            data = {**dataclasses.asdict(stats), "url": view.url}
+            parts.append(status.Part("viz", stats.line(), data))
         return snap.with_parts(parts)
 
     def status_line(self, now_ns: int) -> str:

@@ -84,3 +84,16 @@ def test_the_wire_laps_ground_speed_is_a_mean_over_time_not_over_samples() -> No
     area = 9.0 * 1.0 + 0.5 * 2.0 + 0.5 * 3.0
     assert time_mean(samples) == pytest.approx(area / 10.0)
     assert math.isnan(time_mean([(1.0, 2.0)]))
+
+
+def test_wire_lap_announces_the_live_view_from_the_process_status() -> None:
+    import io
+
+    from automata.bench.wire.lap import _announce
+
+    out = io.StringIO()
+    _announce({"parts": {"viz": {"url": "ws://127.0.0.1:8765", "viewers": 0}}}, out)
+    assert out.getvalue().splitlines()[0] == "live view: ws://127.0.0.1:8765"
+    out = io.StringIO()
+    _announce({"parts": {}}, out)  # the view could not listen: the process drives on without
+    assert out.getvalue().startswith("live view: none")

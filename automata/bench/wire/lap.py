@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import re
 import shutil
 import sys
 import tempfile
@@ -30,7 +29,8 @@ from automata.config import load, shipped
 # A lap of the backyard track is about 40 m; at the slowest target speed the experiment
 # drives (1.6 m/s) with a few failed turns and restarts that is well under two minutes.
 LAP_TIMEOUT_S = 180.0
-# What the process logs once its live view listens, or could not (``Runtime._start_view``).
+# What the process logs once its live view listens, or could not (``Runtime._start_view``):
+# for a person, and for the benchmarks that also run trees from before ``--status-file``.
 VIZ_LINE = r"viz: (live view on (?P<url>ws://\S+)|.*running without the live view)"
 HOW_TO_WATCH = "open Foxglove, Open connection, Foxglove WebSocket, this URL: {url}"
 
@@ -124,9 +124,9 @@ def run_wire_lap(
             overrides |= bench.wire.overrides()
             stats = ("--stats-json", str(stats_file))
             with RuntimeProcess("run", overrides, args=stats, status=True) as proc:
+                ready = proc.wait_ready(START_TIMEOUT_S)
                 if viz is not None:
-                    _announce(proc.wait_for_line(VIZ_LINE, START_TIMEOUT_S), viz.out or sys.stdout)
-                proc.wait_ready(START_TIMEOUT_S)
+                    _announce(ready, viz.out or sys.stdout)
                 start_s = sim.time
                 start_distance = sim.distance
                 start_driven = sim.driven
@@ -174,10 +174,13 @@ def time_mean(samples: list[tuple[float, float]]) -> float:
     return area / (samples[-1][0] - samples[0][0])
 
 
-def _announce(line: re.Match[str], out: TextIO) -> None:
-    url = line.group("url")
-    if url is None:
-        print(f"live view: none ({line.group(0)})", file=out, flush=True)
+def _announce(ready: dict[str, object], out: TextIO) -> None:
+    """The live view's URL from the process's first status (before the lap starts)."""
+    parts = ready.get("parts")
+    view = parts.get("viz") if isinstance(parts, dict) else None
+    url = view.get("url") if isinstance(view, dict) else None
+    if not isinstance(url, str):
+        print("live view: none (the process runs without it: its log says why)", file=out)
         return
     print(f"live view: {url}", file=out)
     print(HOW_TO_WATCH.format(url=url), file=out, flush=True)
