@@ -27,14 +27,12 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import json
 import logging
 import os
 import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
 
 from automata import config as config_mod
 from automata import exit_codes
@@ -93,8 +91,7 @@ class Runtime:
         self._shutdown = asyncio.Event()
         self._stall = StallHook()
         self._ready_sent = False
-        self._status_file = status_file
-        self._status_out: TextIO | None = None
+        self._status_out = None if status_file is None else status.StatusFile(status_file)
         # READY=1 as soon as the last required device delivers, not at the next status line.
         for name, driver in self.devices.items():
             if name in self.devices.required:
@@ -297,14 +294,8 @@ class Runtime:
         self._write_status(snap, "interval")
 
     def _write_status(self, snap: status.StatusSnapshot, kind: str) -> None:
-        """``kind``: "interval" (the periodic one, as logged) or "ready" (written once)."""
-        if self._status_file is None:
-            return
-        if self._status_out is None:
-            self._status_out = self._status_file.open("a", encoding="utf-8")
-        # One small line a status interval, flushed: a reader never sees half a snapshot.
-        self._status_out.write(json.dumps({"kind": kind, **snap.to_json()}) + "\n")
-        self._status_out.flush()
+        if self._status_out is not None:
+            self._status_out.write(snap, kind)
 
     def stats(self) -> dict[str, float | int | None]:
         """The control loop's figures over the last ``status.latency_window`` steps (ms)."""
@@ -319,7 +310,6 @@ class Runtime:
         finally:
             if self._status_out is not None:
                 self._status_out.close()
-                self._status_out = None
 
     def _check_ready(self, sample: object) -> None:
         """A listener on each required device: READY=1 with the sample that completes the set."""

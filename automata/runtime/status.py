@@ -11,14 +11,19 @@ control loop keeps its schedule.
 from __future__ import annotations
 
 import dataclasses
+import json
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Final
+from pathlib import Path
+from typing import Any, Final, TextIO
 
 from automata.control.step import ControlStep
 from automata.drivers.car_devices import CarDevices
 from automata.drivers.health import HealthSnapshot
 from automata.runtime.pacing import LoopStats
+
+log = logging.getLogger("automata.runtime")
 
 READY_TEXT: Final = "all required devices streaming"
 READY_LINE: Final = f"ready: {READY_TEXT}"
@@ -114,6 +119,42 @@ class StatusSnapshot:
             "parts": {p.name: dict(p.data) for p in self.parts},
             "line": self.line(),
         }
+
+
+class StatusFile:
+    """The status as JSON lines in a file (``automata run --status-file``): one line a status
+    interval and one when ready (``kind``), each written whole and flushed, so a reader never
+    sees half a snapshot. The file is for benches and tools: a full disk or a bad path must not
+    reach the control loop or the driver whose sample made the process ready, so a failure is
+    said once and the file is given up."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._out: TextIO | None = None
+        self._failed = False
+
+    def write(self, snap: StatusSnapshot, kind: str) -> None:
+        if self._failed:
+            return
+        # A device's detail may hold what JSON has no type for: it is written as its text.
+        line = json.dumps({"kind": kind, **snap.to_json()}, default=str) + "\n"
+        try:
+            if self._out is None:
+                self._out = self.path.open("a", encoding="utf-8")
+            self._out.write(line)
+            self._out.flush()
+        except OSError as e:
+            log.warning("status file %s: %s; no more status written there", self.path, e)
+            self._failed = True
+            self.close()
+
+    def close(self) -> None:
+        if self._out is not None:
+            out, self._out = self._out, None
+            try:
+                out.close()
+            except OSError as e:  # the last flush of a full disk: already said, or say it now
+                log.warning("status file %s: %s", self.path, e)
 
 
 def snapshot(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -24,6 +25,7 @@ from automata.runtime.status import (
     READY_LINE,
     READY_TEXT,
     Part,
+    StatusFile,
     devices_ready,
     snapshot,
     status_line,
@@ -141,3 +143,22 @@ def test_the_status_as_data_says_what_the_line_says(cfg: Config) -> None:
     assert more.line() == f"{snap.line()} | {part.text}"
     assert more.to_json()["parts"] == {"republish": {"sent": 3}}
     assert READY_LINE.endswith(READY_TEXT)
+
+
+def test_a_status_file_that_cannot_be_written_is_said_once_and_never_reaches_the_loop(
+    cfg: Config, tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    snap = snapshot("run", control_step(cfg, "run"), LoopStats(8), CarDevices.from_config(cfg), 0)
+    good = StatusFile(tmp_path / "status.jsonl")
+    good.write(snap, "ready")
+    good.write(snap, "interval")
+    good.close()
+    kinds = [json.loads(line)["kind"] for line in good.path.read_text().splitlines()]
+    assert kinds == ["ready", "interval"]
+    bad = StatusFile(tmp_path / "no-such-dir" / "status.jsonl")
+    with caplog.at_level("WARNING"):
+        bad.write(snap, "interval")  # no exception
+        bad.write(snap, "interval")
+        bad.close()
+    said = [r for r in caplog.records if "no more status written there" in r.getMessage()]
+    assert len(said) == 1
