@@ -321,26 +321,32 @@ def lap_specs(
             ]
         plan.append((HALL, cfg.hall_speeds, drivers))
     for track, speeds, drivers in plan:
-        specs = []
-        for v in speeds:
-            for trial in range(cfg.laps):
-                for mode, model, label in drivers:
-                    specs.append(
-                        LapSpec(
-                            track=track,  # type: ignore[arg-type]
-                            mode=mode,
-                            speed=v,
-                            trial=trial,
-                            seed=lap_seed(cfg.seed, track, v, trial),
-                            terrain_seed=cfg.seed,
-                            model=model,
-                            corridor_width=cfg.corridor_width,
-                            carrot_distance=cfg.carrot_distance,
-                            label=label,
-                        )
-                    )
-        out[track] = specs
+        out[track] = _paired_laps(cfg, track, speeds, drivers)
     return out
+
+
+def _paired_laps(
+    cfg: ExperimentConfig, track: str, speeds: Iterable[float], drivers: Sequence[_Driver]
+) -> list[LapSpec]:
+    """Every driver's laps of a track at its speeds: lap k of a speed has the same noise seed
+    and terrain for every driver."""
+    return [
+        LapSpec(
+            track=track,  # type: ignore[arg-type]
+            mode=mode,
+            speed=v,
+            trial=trial,
+            seed=lap_seed(cfg.seed, track, v, trial),
+            terrain_seed=cfg.seed,
+            model=model,
+            corridor_width=cfg.corridor_width,
+            carrot_distance=cfg.carrot_distance,
+            label=label,
+        )
+        for v in speeds
+        for trial in range(cfg.laps)
+        for mode, model, label in drivers
+    ]
 
 
 # --- workers -------------------------------------------------------------------------------
@@ -785,26 +791,14 @@ def _learned_tracks(cfg: ExperimentConfig) -> dict[str, tuple[float, ...]]:
 
 def _seed_specs(cfg: ExperimentConfig, others: dict[int, Path]) -> list[LapSpec]:
     """The experiment's learned laps, once per other candidate (labelled by its seed)."""
-    specs = []
-    for track, speeds in _learned_tracks(cfg).items():
-        for v in speeds:
-            for trial in range(cfg.laps):
-                for s, model in others.items():
-                    specs.append(
-                        LapSpec(
-                            track=track,  # type: ignore[arg-type]
-                            mode="learned",
-                            speed=v,
-                            trial=trial,
-                            seed=lap_seed(cfg.seed, track, v, trial),
-                            terrain_seed=cfg.seed,
-                            model=model,
-                            corridor_width=cfg.corridor_width,
-                            carrot_distance=cfg.carrot_distance,
-                            label=seeds_mod.candidate_label(s),
-                        )
-                    )
-    return specs
+    drivers: list[_Driver] = [
+        ("learned", model, seeds_mod.candidate_label(s)) for s, model in others.items()
+    ]
+    return [
+        spec
+        for track, speeds in _learned_tracks(cfg).items()
+        for spec in _paired_laps(cfg, track, speeds, drivers)
+    ]
 
 
 def _spreads(
