@@ -1,17 +1,18 @@
-"""`automata bench ...`: the mocked car's commands (fast mode).
+"""`automata bench ...`: the mocked car's commands. This room only parses and prints; the
+work is in the rooms below (``fast``, ``wire``, ``faults``, the worlds of ``worlds``).
 
     automata bench experiment [--out DIR] [--json] [--laps N] [--quick] [--models DIR]
                               [--collect-track T --collect-drive random|route]
-                              [--collect-minutes M --collect-speed-min V]
+                              [--collect-minutes M --collect-speed-min V] [--train-seeds N]
     automata bench models --out DIR [--seed S] [--compare DIR]   collect + train: the models
     automata bench collect --out FILE --minutes M --seed S [--track T --drive random|route]
     automata bench lap --mode MODE --speed V [--model FILE] [--track T] [--trial K]
-    automata bench wire-lap [--mode MODE] [--viz [--viz-port PORT]]   the real process (--viz: live)
+    automata bench wire-lap [--mode MODE] [--viz [--viz-port PORT]] [--against-baseline]
+    automata bench wire-collect [--drive random|route] [--minutes M] [--set KEY=VALUE]
     automata bench faults [--json] [--only NAME ...] [--out DIR]   the fault matrix (wire)
 
 ``automata.cli`` calls ``configure(parser, "bench")`` and then ``run(args)``. Each verb is one
-entry of ``VERBS``: a function adding its arguments and one running it. The wire-mode verb
-(``wire-lap``, the real process on the fake devices, in ``wire_lap.py``) is one of them.
+entry of ``VERBS``: a function adding its arguments and one running it.
 """
 
 from __future__ import annotations
