@@ -4,21 +4,20 @@
                                                 [--track backyard] [--no-slip] [--json]
                                                 [--laps N] [--epochs E] [--train-seed S]
 
-Collects ``--minutes`` of fast-mode data (``automata.bench.fast.run_collection``, as
-``automata bench models`` does: by default the random driver in the backyard's wall-free
-field) with the simulator's wheel slip on (``SimConfig.wheel_slip``; ``--no-slip``: off, as
-the shipped models' data were recorded), logging the simulator's true ground speed at every
+Collects ``--minutes`` of fast-mode data in one session (``automata.bench.fast.run_collection``;
+by default the random driver in the backyard's wall-free field, as the shipped models' data)
+with the simulator's wheel slip on (``SimConfig.wheel_slip``; ``--no-slip``: off, as the
+shipped models' data were recorded), logging the simulator's true ground speed at every
 odometry reading. Then builds the dataset twice, ``ground_truth: odometry`` and ``fused``, and
 prints for each the RMSE and the mean of v_r minus the true ground speed averaged over the
 same latency-shifted interval, overall and by speed band, and what the fused build cost
 against the odometry one (a ratio of the two build times, same run). With ``--laps N`` it
-also trains the learned model on each (``--train-seed``, default 0; at most ``--epochs``, early
-stopping after 10)
-and drives N seeded backyard laps per speed of 1.6-2.5 m/s with each and with the baseline
-(the experiment's laps: same seeds, same corridor and carrot), and prints the failed turns and
-the mean lap time per speed; one process (``--laps 5`` takes about 15 minutes on the 2-core
-dev machine). Figures, not a test: how the default of ``automata train --ground-truth`` was
-chosen.
+also trains the learned model on each (``--train-seed``, default 0; at most ``--epochs``,
+early stopping after 10) and drives N seeded backyard laps per speed of 1.6-2.5 m/s with each
+and with the baseline (the experiment's laps: same seeds, same corridor and carrot), and
+prints the failed turns and the mean lap time per speed; one process (``--minutes 15 --laps
+5`` took 6-7 minutes on the 2-core dev machine). Figures, not a test: how the default of
+``automata train --ground-truth`` was chosen.
 """
 
 from __future__ import annotations
