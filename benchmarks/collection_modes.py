@@ -30,16 +30,15 @@ import json
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from automata.bench.fast.experiment import (
-    CARROT_DISTANCE,
     ExperimentConfig,
     collect,
     drive,
-    lap_seed,
+    paired_laps,
     train_models,
 )
-from automata.bench.fast.mode import LapSpec
-from automata.bench.sim.track import CORRIDOR_WIDTH
 from automata.bench.worlds import CollectDrive, TrackName
 from automata.control.ikd import Mode
 from automata.latency import estimate_latency
@@ -69,23 +68,19 @@ VARIANTS: dict[str, tuple[tuple[str, ...], int]] = {
 }
 
 
-def _failures(mode: Mode, model: Path | None, laps: int, workers: int) -> dict[float, int]:
-    specs = [
-        LapSpec(
-            track="backyard",
-            mode=mode,
-            speed=v,
-            trial=k,
-            seed=lap_seed(0, "backyard", v, k),
-            model=model,
-            corridor_width=CORRIDOR_WIDTH,
-            carrot_distance=CARROT_DISTANCE,
+def _failures(
+    mode: Mode, model: Path | None, laps: int, workers: int
+) -> dict[float, tuple[int, float]]:
+    """Per speed: the failed turns and the mean lap time at the pace driven (s)."""
+    cfg = ExperimentConfig(laps=laps)
+    done = drive(paired_laps(cfg, "backyard", SPEEDS, [(mode, model, None)]), workers)
+    return {
+        v: (
+            sum(len(r.failures) for r in done if r.speed == v),
+            float(np.mean([r.lap_time for r in done if r.speed == v])),
         )
         for v in SPEEDS
-        for k in range(laps)
-    ]
-    done = drive(specs, workers)
-    return {v: sum(len(r.failures) for r in done if r.speed == v) for v in SPEEDS}
+    }
 
 
 AUTO = "auto"
@@ -124,7 +119,7 @@ def main() -> int:
     )
     args = p.parse_args()
     chosen = {k: v for k, v in VARIANTS.items() if args.only is None or k in args.only}
-    results: dict[str, dict[float, int]] = {}
+    results: dict[str, dict[float, tuple[int, float]]] = {}
     samples: dict[str, int] = {}
     rmse: dict[str, float] = {}  # the learned model's validation curvature RMSE, 1/m
     with tempfile.TemporaryDirectory(prefix="automata-collection-modes-") as tmp:
@@ -164,22 +159,34 @@ def main() -> int:
     results["baseline"] = _failures("baseline", None, args.laps, args.workers)
     if args.json:
         figures = {"laps_per_speed": args.laps, "train_seed": args.train_seed}
+        failures = {n: {v: f for v, (f, _) in r.items()} for n, r in results.items()}
+        lap_times = {n: {v: t for v, (_, t) in r.items()} for n, r in results.items()}
         print(
             json.dumps(
-                {**figures, "samples": samples, "val_curvature_rmse": rmse, "failures": results}
+                {
+                    **figures,
+                    "samples": samples,
+                    "val_curvature_rmse": rmse,
+                    "failures": failures,
+                    "lap_time_s": lap_times,
+                }
             )
         )
         return 0
-    print(f"failures in {args.laps} backyard laps per speed (seed 0, training {args.train_seed})")
+    print(
+        f"failures in {args.laps} backyard laps per speed (seed 0, training {args.train_seed}), "
+        "and the mean lap time at the pace driven over all speeds"
+    )
     width = max(30, *(len(k) for k in results))
     head = " ".join(f"{v:>4.1f}" for v in SPEEDS)
-    print(f"  {'trained on':<{width}} {head}   sum  samples  val c RMSE")
+    print(f"  {'trained on':<{width}} {head}   sum  lap s  samples  val c RMSE")
     for name, row in results.items():
-        cells = " ".join(f"{row[v]:>4}" for v in SPEEDS)
+        cells = " ".join(f"{f:>4}" for f, _ in row.values())
+        lap = float(np.mean([t for _, t in row.values()]))
         error = f"{rmse[name]:.3f}" if name in rmse else "-"
         print(
-            f"  {name:<{width}} {cells} {sum(row.values()):>5}  {samples.get(name, '-')!s:>7}"
-            f"  {error:>10}"
+            f"  {name:<{width}} {cells} {sum(f for f, _ in row.values()):>5}  {lap:5.2f}"
+            f"  {samples.get(name, '-')!s:>7}  {error:>10}"
         )
     return 0
 

@@ -23,7 +23,6 @@ prints the failed turns and the mean lap time per speed; one process (``--minute
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import tempfile
 import time
@@ -177,11 +176,18 @@ def main() -> None:
         f"took {report['build_cost_ratio_fused_to_odometry']:.2f}x the odometry one's time"
     )
     if laps:
-        print(f"\n{args.laps} backyard laps per speed: failed turns (mean lap time s)")
+        print(
+            f"\n{args.laps} backyard laps per speed: failed turns (mean lap time at the pace "
+            "driven, s / ground speed, m/s)"
+        )
         print("| controller | " + " | ".join(f"{v:g} m/s" for v in SPEEDS) + " | sum |")
         print("|---|" + "---:|" * (len(SPEEDS) + 1))
         for name, rows in laps.items():
-            cells = [f"{rows[str(v)]['failures']} ({rows[str(v)]['lap_s']:.2f})" for v in SPEEDS]
+            cells = [
+                f"{rows[str(v)]['failures']} ({rows[str(v)]['lap_s']:.2f} / "
+                f"{rows[str(v)]['ground_speed']:.2f})"
+                for v in SPEEDS
+            ]
             total = sum(rows[str(v)]["failures"] for v in SPEEDS)
             print(f"| {name} | " + " | ".join(cells) + f" | {total} |")
 
@@ -197,56 +203,32 @@ def laps_of(
     epochs: int,
     seed: int,
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Train the learned model on each dataset, then drive the laps with it and the baseline."""
-    from automata.bench.fast.experiment import CARROT_DISTANCE, drive, lap_seed
-    from automata.bench.fast.mode import LapSpec
-    from automata.bench.sim.track import CORRIDOR_WIDTH
-    from automata.control.ikd import Mode
-    from automata.learn import checkpoint
-    from automata.learn.release import release
-    from automata.learn.train import TrainConfig, train, validation_table
+    """Train the learned model on each dataset, then drive the laps with it and the baseline:
+    per speed the failed turns, the lap time at the pace driven and the ground speed."""
+    from automata.bench.fast.experiment import ExperimentConfig, drive, paired_laps, train_models
 
     models: dict[str, Path | None] = {"baseline": None}
     for name in methods:
-        ds = build_dataset(files, DatasetConfig(ground_truth=name))  # the block split
-        r = train("learned", ds, TrainConfig(max_epochs=epochs, patience=10, seed=seed))
-        table = {k: dataclasses.asdict(v) for k, v in validation_table(ds, {"learned": r}).items()}
-        path = tmp / f"learned_{name}.onnx"
-        va = ds.val_index
-        release(
-            r.model,
-            r.kind,
-            path,
-            data=ds.summary(),
-            training=checkpoint.training_record(r),
-            validation_rmse=table,
-            val_imu=ds.imu[va],
-            val_desired=ds.desired[va],
-            dynamic_batch=False,
+        report = train_models(
+            files,
+            tmp / name,
+            seed=seed,
+            epochs=epochs,
+            patience=10,
+            kinds=("learned",),
+            ground_truth=name,
         )
-        models[f"learned ({name})"] = path
+        models[f"learned ({name})"] = report.models.learned
     out: dict[str, dict[str, dict[str, float]]] = {}
+    cfg = ExperimentConfig(laps=laps)
     for label, model in models.items():
-        mode: Mode = "baseline" if model is None else "learned"
-        specs = [
-            LapSpec(
-                track="backyard",
-                mode=mode,
-                speed=v,
-                trial=k,
-                seed=lap_seed(0, "backyard", v, k),
-                model=model,
-                corridor_width=CORRIDOR_WIDTH,
-                carrot_distance=CARROT_DISTANCE,
-            )
-            for v in SPEEDS
-            for k in range(laps)
-        ]
-        done = drive(specs, 1)
+        driver = ("baseline" if model is None else "learned", model, None)
+        done = drive(paired_laps(cfg, "backyard", SPEEDS, [driver]), 1)  # type: ignore[list-item]
         out[label] = {
             str(v): {
                 "failures": sum(len(r.failures) for r in done if r.speed == v),
-                "lap_s": float(np.mean([r.sim_seconds for r in done if r.speed == v])),
+                "lap_s": float(np.mean([r.lap_time for r in done if r.speed == v])),
+                "ground_speed": float(np.mean([r.ground_speed_mean for r in done if r.speed == v])),
             }
             for v in SPEEDS
         }

@@ -44,6 +44,8 @@ LOCALHOST = "127.0.0.1"
 
 # A master starts in under a second; this bounds one that cannot (a loaded 2-core box).
 MASTER_START_TIMEOUT_S = 15.0
+# rosmaster tells no one it is up: its XML-RPC port is asked this often until it answers.
+MASTER_POLL_S = 0.05
 # rospy's shutdown joins its threads; a node still there after this is hung, and killed.
 NODE_STOP_TIMEOUT_S = 5.0
 # A node's imports (rospy, numpy, automata) and registration, on a loaded box.
@@ -227,7 +229,7 @@ class RosGraph:
         while master_pid(self.uri) is None:
             if self.master.proc.poll() is not None or time.monotonic() > deadline:
                 raise TimeoutError(f"rosmaster did not start:\n{self.master.output}")
-            time.sleep(0.05)
+            time.sleep(MASTER_POLL_S)
 
     def stop_master(self) -> None:
         if self.master is not None:

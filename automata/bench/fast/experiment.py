@@ -41,7 +41,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 import yaml
@@ -71,6 +71,9 @@ from automata.bench.worlds import (
 from automata.config import Config
 from automata.control.ikd import Mode
 from automata.model_contract import ModelKind
+
+if TYPE_CHECKING:
+    from automata.learn.dataset import GroundTruth
 
 # The backyard models' files: Models.in_dir names a track's models <track>_<kind>.onnx.
 LEARNED_FILE: Final = "backyard_learned.onnx"
@@ -321,11 +324,11 @@ def lap_specs(
             ]
         plan.append((HALL, cfg.hall_speeds, drivers))
     for track, speeds, drivers in plan:
-        out[track] = _paired_laps(cfg, track, speeds, drivers)
+        out[track] = paired_laps(cfg, track, speeds, drivers)
     return out
 
 
-def _paired_laps(
+def paired_laps(
     cfg: ExperimentConfig, track: str, speeds: Iterable[float], drivers: Sequence[_Driver]
 ) -> list[LapSpec]:
     """Every driver's laps of a track at its speeds: lap k of a speed has the same noise seed
@@ -517,11 +520,13 @@ def train_models(
     track: str = "backyard",
     ensemble: int = 0,
     latency_s: float | None = None,
+    ground_truth: GroundTruth = "odometry",
 ) -> TrainingReport:
     """Step 2: the models (both kinds unless told) from the recordings, exported and verified,
     with their cards, as ``<track>_<kind>.onnx`` in ``out_dir``; with ``ensemble`` members,
     also the learned model's ensemble (``Models.ensemble``), whose member 0 is the learned
-    model itself. ``latency_s``: the samples' latency shift (None: the dataset's default)."""
+    model itself. ``latency_s``: the samples' latency shift (None: the dataset's default);
+    ``ground_truth``: where the samples' achieved speed comes from."""
     # The training box's modules import torch: only here, not when the bench drives a lap.
     from automata.learn import checkpoint
     from automata.learn.dataset import DatasetConfig, build_dataset
@@ -529,7 +534,10 @@ def train_models(
     from automata.learn.release import release, release_members
     from automata.learn.train import TrainConfig, TrainResult, train, validation_table
 
-    ds = build_dataset(files, None if latency_s is None else DatasetConfig(latency_s=latency_s))
+    dataset = DatasetConfig(ground_truth=ground_truth)
+    if latency_s is not None:
+        dataset = dataclasses.replace(dataset, latency_s=latency_s)
+    ds = build_dataset(files, dataset)
     tc = TrainConfig(max_epochs=epochs, patience=patience, seed=seed)
     members: list[TrainResult] = []
     if ensemble and "learned" in kinds:
@@ -797,7 +805,7 @@ def _seed_specs(cfg: ExperimentConfig, others: dict[int, Path]) -> list[LapSpec]
     return [
         spec
         for track, speeds in _learned_tracks(cfg).items()
-        for spec in _paired_laps(cfg, track, speeds, drivers)
+        for spec in paired_laps(cfg, track, speeds, drivers)
     ]
 
 

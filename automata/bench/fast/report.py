@@ -271,17 +271,18 @@ def summarise(
             incomplete_laps=sum(not r.completed for r in laps),
             cross_track_mean=sum(xte) / len(xte) if xte else math.nan,
             model_share=sum(r.model_share for r in laps) / len(laps) if laps else math.nan,
-            blend_mean=_mean_finite(r.blend_mean for r in laps),
+            blend_mean=mean_finite(r.blend_mean for r in laps),
             paper_success_rate=shell.paper_success_rate(mode),
-            lap_time=tuple(_mean_finite(r.lap_time for r in rs) for rs in at_speed),
-            ground_speed=tuple(_mean_finite(r.ground_speed_mean for r in rs) for rs in at_speed),
-            plan_speed=tuple(_mean_finite(r.plan_speed_mean for r in rs) for rs in at_speed),
-            command_speed=tuple(_mean_finite(r.command_speed_mean for r in rs) for rs in at_speed),
+            lap_time=tuple(mean_finite(r.lap_time for r in rs) for rs in at_speed),
+            ground_speed=tuple(mean_finite(r.ground_speed_mean for r in rs) for rs in at_speed),
+            plan_speed=tuple(mean_finite(r.plan_speed_mean for r in rs) for rs in at_speed),
+            command_speed=tuple(mean_finite(r.command_speed_mean for r in rs) for rs in at_speed),
         )
     return dataclasses.replace(shell, controllers=out)
 
 
-def _mean_finite(values: Iterable[float]) -> float:
+def mean_finite(values: Iterable[float]) -> float:
+    """The mean of the finite values (NaN: none)."""
     finite = [v for v in values if math.isfinite(v)]
     return sum(finite) / len(finite) if finite else math.nan
 

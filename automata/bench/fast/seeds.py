@@ -15,7 +15,6 @@ Pure but for ``held_out_specs``' seeds: no I/O, no training.
 
 from __future__ import annotations
 
-import math
 import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ import numpy as np
 
 from automata.bench.fast.mode import LapResult, LapSpec
 from automata.bench.fast.pace import equal_pace
-from automata.bench.fast.report import TrackSummary, speed_key
+from automata.bench.fast.report import TrackSummary, mean_finite, speed_key
 from automata.bench.worlds import TrackName
 
 # The held-out drive: the speeds where the learned models fail and differ (below 2.0 m/s they
@@ -105,7 +104,7 @@ def held_out_scores(
 
     def line(label: str) -> tuple[list[float], list[float]]:
         rows = by_label.get(label, {})
-        times = [_mean(r.lap_time for r in rows.get(v, [])) for v in speeds]
+        times = [mean_finite(r.lap_time for r in rows.get(v, [])) for v in speeds]
         fails = [float(sum(len(r.failed_turns) for r in rows.get(v, []))) for v in speeds]
         return times, fails
 
@@ -114,7 +113,7 @@ def held_out_scores(
     for s in seeds:
         t, f = line(candidate_label(s))
         eq = equal_pace(t, f, base_t, base_f)
-        out.append(HeldOutScore(s, int(eq.failures), eq.baseline, _mean(t)))
+        out.append(HeldOutScore(s, int(eq.failures), eq.baseline, mean_finite(t)))
     return out
 
 
@@ -155,11 +154,6 @@ def spread(per_seed: Mapping[int, TrackSummary], label: str) -> Spread | None:
 
 def _mmm(x: Sequence[float]) -> tuple[float, float, float]:
     return (min(x), statistics.median(x), max(x))
-
-
-def _mean(x: Iterable[float]) -> float:
-    a = [v for v in x if math.isfinite(v)]
-    return sum(a) / len(a) if a else math.nan
 
 
 def spread_line(label: str, s: Spread) -> str:
